@@ -1,0 +1,322 @@
+"""Rendering of Arm-2-Balls states.
+
+Two renderers are provided:
+
+* :func:`render_observations` -- the agent's observation: a batch of small RGB images (default 64x64)
+  of the ball (yellow disk) and the distractor (blue disk, drawn over the ball) on a black background.
+  The arm is not drawn.  Pure numpy, batched, anti-aliased.
+* :func:`render_human` -- a larger matplotlib picture of one state (arm, ball, distractor, grasp radius,
+  goal) for notebooks and figures.
+
+Conventions (shared by both): world coordinates ``x, y`` in ``[-1, 1]``; ``size / 2`` pixels per world unit
+with the world origin at the image centre, i.e. continuous pixel coordinates
+``col = size/2 + size/2 * x`` and ``row = size/2 + size/2 * y`` (world ``+y`` points DOWN in the image).
+Pixel ``(i, j)`` covers ``[i, i+1) x [j, j+1)``; its centre is ``(i + 0.5, j + 0.5)``.
+
+Anti-aliasing: a disk of pixel radius ``r`` covers a pixel with
+``a = clip(r - dist(pixel centre, disk centre) + 0.5, 0, 1)`` and is composited as
+``new = old * (1 - a) + colour * a``, rounded to uint8 after each disk.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["render_observations", "render_human", "bench_render"]
+
+_CHUNK = 4096
+DEFAULT_LINK_LENGTHS: tuple[float, ...] = (0.3, 0.2, 0.2, 0.1, 0.1, 0.05, 0.05)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# validation helpers
+# ----------------------------------------------------------------------------------------------------------
+def _as_positions(value: object, name: str) -> np.ndarray:
+    """Return ``value`` as a finite float64 array of shape (N, 2) or raise ValueError."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: cannot be converted to a float array ({exc})") from None
+    if arr.ndim != 2 or arr.shape[1] != 2:
+        raise ValueError(f"{name}: expected shape (N, 2), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains non-finite values (nan or inf)")
+    return arr
+
+
+def _as_point(value: object, name: str) -> np.ndarray:
+    """Return ``value`` as a finite float64 array of shape (2,) or raise ValueError."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: cannot be converted to a float array ({exc})") from None
+    if arr.shape != (2,):
+        raise ValueError(f"{name}: expected shape (2,), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}: contains non-finite values (nan or inf)")
+    return arr
+
+
+def _check_size(size: object, name: str = "size") -> int:
+    if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
+        raise ValueError(f"{name}: expected a positive integer, got {size!r}")
+    return int(size)
+
+
+def _check_radius(radius: object, name: str) -> float:
+    try:
+        r = float(radius)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected a positive finite number, got {radius!r}") from None
+    if not math.isfinite(r) or r <= 0.0:
+        raise ValueError(f"{name}: expected a positive finite number, got {radius!r}")
+    return r
+
+
+def _check_colour(colour: object, name: str) -> np.ndarray:
+    try:
+        arr = np.asarray(colour, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: expected 3 values in [0, 255], got {colour!r}") from None
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)) or np.any(arr < 0) or np.any(arr > 255):
+        raise ValueError(f"{name}: expected 3 values in [0, 255], got {colour!r}")
+    return arr
+
+
+# ----------------------------------------------------------------------------------------------------------
+# agent observation
+# ----------------------------------------------------------------------------------------------------------
+def _disk_window(
+    centres: np.ndarray, r_px: float, size: int, base: np.ndarray, trash: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pixel window of a batch of disks.
+
+    Args:
+        centres: (M, 2) world positions (x, y).
+        r_px: disk radius in pixels.
+        size: image side in pixels.
+        base: (M,) int64 flat pixel offset of each image in the output buffer.
+        trash: flat pixel index used for window pixels that fall outside the image.
+
+    Returns:
+        flat: (M, k, k) int64 flat pixel indices (out-of-image pixels -> ``trash``).
+        cover: (M, k, k) float64 coverage in [0, 1].
+    """
+    half = size / 2.0
+    # Clip far-away centres (finite but huge) to a range where the disk is still fully invisible;
+    # keeps the integer conversion safe and does not change the picture.
+    lim = r_px + 2.0
+    col_c = np.clip(half + half * centres[:, 0], -lim, size + lim)
+    row_c = np.clip(half + half * centres[:, 1], -lim, size + lim)
+    # Pixels with non-zero coverage satisfy c - r - 1 < j < c + r: at most ceil(2r + 1) integers.
+    k = math.ceil(2.0 * r_px + 1.0)
+    offs = np.arange(k)
+    col0 = np.floor(col_c - r_px - 1.0).astype(np.int64) + 1
+    row0 = np.floor(row_c - r_px - 1.0).astype(np.int64) + 1
+    cols = col0[:, None] + offs  # (M, k)
+    rows = row0[:, None] + offs  # (M, k)
+    dx2 = np.square(cols + 0.5 - col_c[:, None])
+    dy2 = np.square(rows + 0.5 - row_c[:, None])
+    dist = np.sqrt(dy2[:, :, None] + dx2[:, None, :])
+    cover = np.clip(r_px - dist + 0.5, 0.0, 1.0)
+    col_ok = (cols >= 0) & (cols < size)
+    row_ok = (rows >= 0) & (rows < size)
+    flat = (base[:, None, None] + rows[:, :, None] * size) + cols[:, None, :]
+    ok = row_ok[:, :, None] & col_ok[:, None, :]
+    flat = np.where(ok, flat, trash)
+    return flat, cover
+
+
+def render_observations(
+    ball: np.ndarray,
+    distractor: np.ndarray,
+    *,
+    size: int = 64,
+    ball_radius: float = 0.17,
+    distractor_radius: float = 0.15,
+    ball_colour: Sequence[float] = (255, 255, 0),
+    distractor_colour: Sequence[float] = (0, 0, 255),
+) -> np.ndarray:
+    """Render a batch of agent observations.
+
+    Args:
+        ball: (N, 2) float world positions (x, y) of the ball.
+        distractor: (N, 2) float world positions (x, y) of the distractor.
+        size: image side in pixels (scale ``size / 2`` px per world unit, origin at the centre, +y down).
+        ball_radius: ball radius in world units.
+        distractor_radius: distractor radius in world units.
+        ball_colour: RGB colour of the ball (3 values in [0, 255]).
+        distractor_colour: RGB colour of the distractor (drawn after, i.e. over, the ball).
+
+    Returns:
+        (N, size, size, 3) uint8 RGB images on a black background.
+
+    Raises:
+        ValueError: on malformed shapes, non-finite positions or bad options.
+    """
+    ball_arr = _as_positions(ball, "ball")
+    dist_arr = _as_positions(distractor, "distractor")
+    if ball_arr.shape[0] != dist_arr.shape[0]:
+        raise ValueError(f"distractor: batch size {dist_arr.shape[0]} differs from ball batch size {ball_arr.shape[0]}")
+    size = _check_size(size)
+    rb = _check_radius(ball_radius, "ball_radius") * size / 2.0
+    rd = _check_radius(distractor_radius, "distractor_radius") * size / 2.0
+    cb = _check_colour(ball_colour, "ball_colour")
+    cd = _check_colour(distractor_colour, "distractor_colour")
+
+    n = ball_arr.shape[0]
+    npix = size * size
+    # One extra "trash" pixel at the end receives writes of window pixels outside the image.
+    buf = np.zeros((n * npix + 1, 3), dtype=np.uint8)
+    trash = n * npix
+    ball_vals = np.ascontiguousarray(cb)  # (3,)
+    for start in range(0, n, _CHUNK):
+        stop = min(start + _CHUNK, n)
+        base = np.arange(start, stop, dtype=np.int64) * npix
+        # Ball onto black: old = 0, so new = colour * a.
+        flat, cover = _disk_window(ball_arr[start:stop], rb, size, base, trash)
+        buf[flat] = (cover[..., None] * ball_vals + 0.5).astype(np.uint8)
+        # Distractor over whatever is there.
+        flat, cover = _disk_window(dist_arr[start:stop], rd, size, base, trash)
+        a = cover[..., None]
+        old = buf[flat]
+        buf[flat] = (old * (1.0 - a) + cd * a + 0.5).astype(np.uint8)
+    return buf[:trash].reshape(n, size, size, 3)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# human view
+# ----------------------------------------------------------------------------------------------------------
+def _arm_points(q: np.ndarray, link_lengths: Sequence[float] = DEFAULT_LINK_LENGTHS) -> np.ndarray:
+    """Joint positions of the planar arm.
+
+    Args:
+        q: (J,) joint commands in [-1, 1]; angle ``phi_i = pi * sum_{j<=i} q_j``.
+        link_lengths: (J,) link lengths.
+
+    Returns:
+        (J + 1, 2) positions (x, y), starting at the origin; the last row is the end effector.
+    """
+    q_arr = np.asarray(q, dtype=np.float64)
+    lengths = np.asarray(link_lengths, dtype=np.float64)
+    if q_arr.ndim != 1 or q_arr.shape != lengths.shape:
+        raise ValueError(f"q: expected shape {lengths.shape} matching link_lengths, got {q_arr.shape}")
+    if not np.all(np.isfinite(q_arr)):
+        raise ValueError("q: contains non-finite values (nan or inf)")
+    phi = np.pi * np.cumsum(q_arr)
+    steps = lengths[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    return np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)], axis=0)
+
+
+def render_human(
+    q: np.ndarray | None,
+    ball: np.ndarray,
+    distractor: np.ndarray,
+    *,
+    goal: np.ndarray | None = None,
+    link_lengths: Sequence[float] = DEFAULT_LINK_LENGTHS,
+    size: int = 320,
+    object_size: float = 0.1,
+    ball_radius: float = 0.17,
+    distractor_radius: float = 0.15,
+) -> np.ndarray:
+    """Render one state for humans with matplotlib (Agg, no pyplot state).
+
+    Same colours and axes convention as :func:`render_observations` (black background, world
+    ``[-1, 1]^2``, +y down).  The arm is a green polyline with joint dots, the grasp radius a thin
+    circle around the ball, the goal a light-grey cross.
+
+    Args:
+        q: (7,) joint commands in [-1, 1] (one per link), or None to omit the arm.
+        ball: (2,) ball position (x, y).
+        distractor: (2,) distractor position (x, y).
+        goal: optional (2,) ball goal position.
+        link_lengths: (7,) link lengths.
+        size: output side in pixels.
+        object_size: grasp radius drawn around the ball (world units).
+        ball_radius: ball radius (world units).
+        distractor_radius: distractor radius (world units).
+
+    Returns:
+        (size, size, 3) uint8 RGB image.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Circle
+
+    size = _check_size(size)
+    ball_p = _as_point(ball, "ball")
+    dist_p = _as_point(distractor, "distractor")
+    goal_p = None if goal is None else _as_point(goal, "goal")
+    grasp = _check_radius(object_size, "object_size")
+    rb = _check_radius(ball_radius, "ball_radius")
+    rd = _check_radius(distractor_radius, "distractor_radius")
+    pts = None if q is None else _arm_points(q, link_lengths)
+
+    dpi = 100.0
+    fig = Figure(figsize=(size / dpi, size / dpi), dpi=dpi, facecolor="black")
+    canvas = FigureCanvasAgg(fig)
+    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
+    ax.set_facecolor("black")
+    ax.set_xlim(-1.0, 1.0)
+    ax.set_ylim(1.0, -1.0)  # +y down, as in the observation
+    ax.set_aspect("equal")
+    ax.set_axis_off()
+
+    ax.add_patch(Circle(tuple(ball_p), rb, facecolor=(1.0, 1.0, 0.0), edgecolor="none", zorder=1))
+    ax.add_patch(Circle(tuple(dist_p), rd, facecolor=(0.0, 0.0, 1.0), edgecolor="none", zorder=2))
+    ax.add_patch(Circle(tuple(ball_p), grasp, facecolor="none", edgecolor=(1.0, 0.45, 0.0), linewidth=1.0, zorder=3))
+    if pts is not None:
+        ax.plot(pts[:, 0], pts[:, 1], color=(0.0, 0.8, 0.0), linewidth=3, zorder=4, solid_capstyle="round")
+        ax.plot(
+            pts[:, 0],
+            pts[:, 1],
+            linestyle="none",
+            marker="o",
+            markersize=3.5,
+            color=(0.6, 1.0, 0.6),
+            zorder=5,
+        )
+    if goal_p is not None:
+        ax.plot(
+            [goal_p[0]],
+            [goal_p[1]],
+            linestyle="none",
+            marker="x",
+            markersize=9,
+            markeredgewidth=2,
+            color=(0.85, 0.85, 0.85),
+            zorder=6,
+        )
+
+    canvas.draw()
+    img = np.asarray(canvas.buffer_rgba())[..., :3]
+    # Guard against off-by-one figure sizes from float inches * dpi.
+    out = np.zeros((size, size, 3), dtype=np.uint8)
+    h, w = min(size, img.shape[0]), min(size, img.shape[1])
+    out[:h, :w] = img[:h, :w]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------------------
+# benchmark
+# ----------------------------------------------------------------------------------------------------------
+def bench_render(n: int = 10000, *, seed: int = 0) -> float:
+    """Observations per second of :func:`render_observations` (best of 3) on ``n`` random states.
+
+    Positions of the ball and distractor are uniform in ``[-1, 1]^4``.
+    """
+    n = _check_size(n, "n")
+    rng = np.random.default_rng(seed)
+    pos = rng.uniform(-1.0, 1.0, size=(n, 4))
+    ball, distractor = pos[:, :2], pos[:, 2:]
+    best = math.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        render_observations(ball, distractor)
+        best = min(best, time.perf_counter() - t0)
+    return n / best
