@@ -71,9 +71,10 @@ class EpisodeSource:
         return repeat_outcome(previous, self._take(len(previous)))
 
     def _take(self, n: int) -> np.ndarray:
-        while self._next + n > len(self._paths):
-            fresh = self.env.distractor_paths(max(self.chunk, n), self.rng)
-            self._paths = np.concatenate((self._paths[self._next :], fresh))
+        if self._next + n > len(self._paths):
+            n_chunks = -(-(self._next + n - len(self._paths)) // self.chunk)
+            fresh = [self.env.distractor_paths(self.chunk, self.rng) for _ in range(n_chunks)]
+            self._paths = np.concatenate([self._paths[self._next :], *fresh])
             self._next = 0
         out = self._paths[self._next : self._next + n]
         self._next += n

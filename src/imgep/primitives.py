@@ -13,7 +13,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 CONTROLLERS = ("dmp", "rbf")
 
@@ -121,6 +120,8 @@ class RBF:
 def rbf_basis(n_steps: int = 50, n_basis: int = 7, sdev: float = 10.0) -> np.ndarray:
     """Gaussian bumps B_k(t), shape (T, K): impulses at w(k+1) + ⌊w/4⌋ (w = ⌊T/K⌋) on a zero array of length
     ⌊1.25 T⌋, Gaussian-filtered (zero padding), divided by the global maximum, first T steps kept."""
+    from scipy.ndimage import gaussian_filter1d  # deferred: only the rbf controller needs scipy
+
     width = n_steps // n_basis
     impulses = np.zeros((n_basis, int(1.25 * n_steps)))
     impulses[np.arange(n_basis), width * np.arange(1, n_basis + 1) + width // 4] = 1.0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 import time
 from collections.abc import Callable
@@ -89,5 +90,6 @@ def run_exploration(
         "coverage": coverage_record(arrays["ball"]),
         "history_sha256": sha,
     }
+    record = json.loads(json.dumps(record))  # the record exactly as it reads back (tuples become lists)
     write_json(Path(out) / RECORD_FILE, record)
     return record

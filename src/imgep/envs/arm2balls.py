@@ -12,7 +12,6 @@ from dataclasses import asdict, dataclass, field
 from functools import lru_cache
 
 import numpy as np
-import torch
 
 from imgep.primitives import Controller, make_controller
 
@@ -147,6 +146,18 @@ class Arm2Balls:
         return out
 
 
+    def observe(self, outcome: Outcome) -> np.ndarray:
+        """The agent's 64×64 RGB observations of the final states, (N, 64, 64, 3) uint8 (arm not drawn)."""
+        from imgep.envs.render import render_observations
+
+        return render_observations(
+            outcome.ball,
+            outcome.distractor,
+            ball_radius=self.config.ball_render_radius,
+            distractor_radius=self.config.distractor_render_radius,
+        )
+
+
 def repeat_outcome(previous: Outcome, distractor: np.ndarray) -> Outcome:
     """The outcome of re-running the parameters that produced ``previous`` (k episodes) with new distractor
     paths (k, T, 2): identical arm and ball, since they depend on the parameters alone."""
@@ -164,6 +175,8 @@ def hand_positions(q: np.ndarray, link_lengths: np.ndarray) -> np.ndarray:
     The cumulative joint sum is a product with a triangular matrix. Cosines and sines come from torch: its
     vectorised float64 kernels run several times faster than numpy's here, on small and large batches alike.
     """
+    import torch  # deferred: importing torch takes about a second, and only rollouts need it
+
     phi = torch.from_numpy(q @ _cumulative_angles(q.shape[-1]))
     cos, sin = torch.cos(phi).numpy(), torch.sin(phi).numpy()
     hand = np.empty(q.shape[:-1] + (2,))

@@ -1,0 +1,117 @@
+"""The real command line, through a subprocess, with tiny budgets."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+
+def imgep(*args, timeout=120):
+    return subprocess.run(
+        [sys.executable, "-m", "imgep", *map(str, args)], capture_output=True, text=True, timeout=timeout
+    )
+
+
+@pytest.mark.parametrize(("algo", "controller"), [("rpe", "dmp"), ("rge-efr", "rbf"), ("mge-efr", "dmp")])
+def test_explore_then_coverage(tmp_path, algo, controller):
+    out = tmp_path / algo
+    done = imgep("explore", "--algo", algo, "--controller", controller, "--episodes", 400, "--bootstrap", 50,
+                 "--seed", 2, "--out", out)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert f"{algo} ({controller}, seed 2): 400 episodes" in done.stdout
+    record = json.loads((out / "run.json").read_text())
+    assert record["controller"] == controller and record["n_params"] == {"dmp": 56, "rbf": 49}[controller]
+    assert record["config"]["bootstrap"] == (400 if algo == "rpe" else 50)
+    shown = imgep("coverage", out, "--every", 200)
+    assert shown.returncode == 0, shown.stderr
+    rows = [line.split("\t") for line in shown.stdout.splitlines()[2:]]
+    assert [int(n) for n, _ in rows] == [200, 400]
+    assert float(rows[-1][1]) == pytest.approx(record["coverage"]["ratio"][-1], abs=1e-6)
+    other = imgep("coverage", out, "--grid", 50)
+    assert other.returncode == 0 and "50x50" in other.stdout
+
+
+def test_same_seed_same_history_through_the_cli(tmp_path):
+    args = ["explore", "--algo", "mge-efr", "--episodes", 300, "--seed", 9, "--object-size", 0.15]
+    assert imgep(*args, "--out", tmp_path / "a").returncode == 0
+    assert imgep(*args, "--out", tmp_path / "b").returncode == 0
+    a, b = np.load(tmp_path / "a/history.npz"), np.load(tmp_path / "b/history.npz")
+    for name in a.files:
+        np.testing.assert_array_equal(a[name], b[name])
+    assert json.loads((tmp_path / "a/run.json").read_text())["config"]["env"]["object_size"] == 0.15
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--algo", "rge-magic"], "argument --algo: invalid choice: 'rge-magic'"),
+        (["--algo", "rpe", "--controller", "pid"], "argument --controller: invalid choice: 'pid'"),
+        (["--algo", "rpe", "--episodes", "0"], "argument --episodes: must be a positive integer, got '0'"),
+        (["--algo", "rpe", "--episodes", "-5"], "argument --episodes: must be a positive integer, got '-5'"),
+        (["--algo", "rge-efr", "--episodes", "50", "--bootstrap", "80"], "--bootstrap 80: must be between 0"),
+        (["--algo", "rge-efr", "--noise", "-1"], "argument --noise: must be a finite number >= 0"),
+        (["--algo", "rpe", "--object-size", "0"], "argument --object-size: must be > 0, got '0'"),
+        (["--algo", "rpe", "--frobnicate"], "unrecognized arguments: --frobnicate"),
+    ],
+)
+def test_bad_flags_fail_with_one_line_and_write_nothing(tmp_path, args, message):
+    out = tmp_path / "out"
+    done = imgep("explore", *args, "--out", out)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], done.stderr
+    assert not out.exists()
+
+
+def test_existing_folder_is_refused_unless_overwrite(tmp_path):
+    out = tmp_path / "run"
+    assert imgep("explore", "--algo", "rpe", "--episodes", 100, "--out", out).returncode == 0
+    before = (out / "history.npz").read_bytes()
+    refused = imgep("explore", "--algo", "rpe", "--episodes", 100, "--seed", 1, "--out", out)
+    assert refused.returncode == 2 and "not empty (pass --overwrite" in refused.stderr
+    assert (out / "history.npz").read_bytes() == before
+    replaced = imgep("explore", "--algo", "rpe", "--episodes", 100, "--seed", 1, "--out", out, "--overwrite")
+    assert replaced.returncode == 0
+    assert json.loads((out / "run.json").read_text())["seed"] == 1
+
+
+def test_unwritable_output_path(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    done = imgep("explore", "--algo", "rpe", "--out", blocker / "run")
+    assert done.returncode == 2 and "cannot write there" in done.stderr and f"--out {blocker}/run" in done.stderr
+
+
+def test_coverage_of_a_missing_or_corrupt_run(tmp_path):
+    done = imgep("coverage", tmp_path / "nothing")
+    assert done.returncode == 2 and "no such history file" in done.stderr
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad/history.npz").write_bytes(b"PK\x03\x04 truncated")
+    done = imgep("coverage", tmp_path / "bad")
+    assert done.returncode == 2 and "bad/history.npz: unreadable or truncated" in done.stderr
+
+
+def test_a_killed_run_leaves_nothing_that_looks_complete(tmp_path):
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imgep", "explore", "--algo", "rge-efr", "--episodes", "2000000", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not out.exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert out.is_dir()
+    assert not (out / "run.json").exists() and not (out / "history.npz").exists()
+
+
+def test_help_and_module_entry_point():
+    done = imgep("explore", "--help")
+    assert done.returncode == 0 and "--object-size" in done.stdout and "--controller" in done.stdout

@@ -1,0 +1,59 @@
+import numpy as np
+import pytest
+
+from imgep.metapolicy import NearestNeighbourPolicy
+
+
+def filled_policy(rng, n=500, dim=4, n_params=6):
+    policy = NearestNeighbourPolicy(capacity=n + 10, n_params=n_params, dim=dim, noise=0.1)
+    codes = rng.uniform(-1, 1, (n, dim))
+    policy.add(rng.uniform(-1, 1, (n, n_params)), codes)
+    return policy, codes
+
+
+def test_nearest_equals_brute_force(rng):
+    policy, codes = filled_policy(rng)
+    for dims in [(0, 1, 2, 3), (2, 3), (0, 2)]:
+        for _ in range(50):
+            goal = rng.uniform(-1, 1, len(dims))
+            d2 = ((codes[:, list(dims)] - goal) ** 2).sum(axis=1)
+            index, dist = policy.nearest(goal, dims)
+            assert index == np.argmin(d2)
+            assert dist == pytest.approx(d2[index], rel=1e-12)
+
+
+def test_incremental_search_equals_full_search(rng):
+    policy, _ = filled_policy(rng)
+    goal = rng.uniform(-1, 1, 4)
+    best = policy.nearest(goal, (0, 1, 2, 3))
+    start = policy.size
+    policy.add(rng.uniform(-1, 1, (4, 6)), np.vstack([goal + 1e-3, rng.uniform(-1, 1, (3, 4))]))
+    assert policy.nearest(goal, (0, 1, 2, 3), start, best) == policy.nearest(goal, (0, 1, 2, 3))
+    assert policy.nearest(goal, (0, 1, 2, 3))[0] == start
+
+
+def test_ties_go_to_the_earliest_episode():
+    policy = NearestNeighbourPolicy(capacity=10, n_params=1, dim=2, noise=0.0)
+    policy.add(np.arange(4.0)[:, None], np.array([[0.5, 0.5], [0.2, 0.2], [0.2, 0.2], [0.9, 0.9]]))
+    assert policy.nearest(np.array([0.2, 0.2]), (0, 1))[0] == 1
+    best = policy.nearest(np.array([0.2, 0.2]), (0, 1))
+    policy.add(np.array([[9.0]]), np.array([[0.2, 0.2]]))  # an equally near newcomer does not win
+    assert policy.nearest(np.array([0.2, 0.2]), (0, 1), 4, best)[0] == 1
+
+
+def test_varied_tracks_identical_outcomes():
+    policy = NearestNeighbourPolicy(capacity=10, n_params=1, dim=4, noise=0.0)
+    policy.add(np.zeros((3, 1)), np.tile([0.1, 0.2, 0.6, 0.6], (3, 1)))
+    assert not policy.varied((2, 3)) and not policy.varied((0, 1))
+    policy.add(np.zeros((1, 1)), np.array([[0.1, 0.2, 0.5, 0.6]]))
+    assert policy.varied((2, 3)) and not policy.varied((0, 1))
+
+
+def test_perturbation_noise_and_bounds(rng):
+    policy = NearestNeighbourPolicy(capacity=2, n_params=3, dim=1, noise=0.05)
+    policy.add(np.array([[0.0, 0.99, -1.0]]), np.zeros((1, 1)))
+    samples = policy.perturb(0, 20000, rng)
+    assert samples.shape == (20000, 3)
+    assert abs(samples[:, 0].std() - 0.05) < 0.002 and abs(samples[:, 0].mean()) < 0.002
+    assert samples.max() <= 1.0 and samples.min() >= -1.0
+    assert np.mean(samples[:, 1] == 1.0) > 0.3  # clipped at the bound, not reflected
