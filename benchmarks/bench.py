@@ -7,6 +7,7 @@ Targets: RPE >= 100x, RGE/MGE-EFR >= 30x, rendering >= 20,000 observations/s. No
 
 from __future__ import annotations
 
+import sys
 import time
 import tracemalloc
 
@@ -48,6 +49,45 @@ def memory_per_episode(algo: str, episodes: int) -> float:
     return peak / episodes
 
 
+def learned_goal_space_rates(model_path: str | None) -> None:
+    """RGE-VAE (model loaded) and the whole RGE-Online run, with the per-stage split of their wall time."""
+    from imgep.datasets import uniform_dataset
+    from imgep.vae import bench_training, load_vae, preset, train_vae
+
+    rate = bench_training(2048)
+    print(f"{'VAE training, 2048 images, 1 epoch':34s} {rate:10,.0f}/s {rate / 1000:9.1f}x {1:7.0f}x  "
+          f"{'ok' if rate >= 1000 else 'BELOW TARGET'}  (authors: ~1,000 images/s)")  # fmt: skip
+    if model_path:
+        model, origin = load_vae(model_path), model_path
+    else:  # speed does not depend on how well the model is trained
+        data = uniform_dataset(Arm2Balls(), 2048, np.random.default_rng(0))
+        model, origin = train_vae(data["images"], preset("vae", epochs=1), seed=0), "a 1-epoch model"
+    for algo, kwargs in (("rge-vae", {"model": model}), ("rge-online", {})):
+        env = Arm2Balls()
+        goal_space = build_goal_space(algo, env, **kwargs)
+        bootstrap = 400 if algo == "rge-vae" else 2000
+        explorer = Explorer(env, goal_space, ExploreConfig(episodes=10_000, bootstrap=bootstrap), 0)
+        started = time.perf_counter()
+        explorer.run()
+        wall = time.perf_counter() - started
+        rate = 10_000 / wall
+        if algo == "rge-vae":
+            verdict = "ok" if rate >= 5000 else "BELOW TARGET"
+            print(f"{'rge-vae, 10,000 episodes':34s} {rate:10,.0f}/s {rate / 160:9.0f}x {30:7.0f}x  {verdict}")
+        else:
+            verdict = "ok" if wall < 120 else "BELOW TARGET"
+            print(f"{'rge-online, 10,000 episodes':34s} {wall:10.1f} s {'':>10s} {'< 120 s':>8s}  {verdict}")
+        split = {
+            "rollout": explorer.timings["rollout"],
+            "render": goal_space.timings["render"],
+            "encode (VAE)": goal_space.timings["encode"],
+            "nearest neighbour": explorer.timings["nearest"],
+            "training": goal_space.timings["train"],
+        }
+        split["other"] = wall - sum(split.values())
+        print("    split: " + ", ".join(f"{k} {v:.2f} s" for k, v in split.items()) + f" (model: {origin})")
+
+
 def main() -> None:
     print(f"{'benchmark':34s} {'rate':>12s} {'x authors':>10s} {'target':>8s}  verdict")
     for controller in ("dmp", "rbf"):
@@ -63,7 +103,8 @@ def main() -> None:
     for algo in ("rpe", "rge-efr"):
         small, large = memory_per_episode(algo, 5_000), memory_per_episode(algo, 40_000)
         print(f"{'peak memory/episode ' + algo:34s} {small:8,.0f} B at 5k, {large:,.0f} B at 40k episodes")
-    print(f"(numpy {np.__version__}; rates are best of 3 on this machine)")
+    learned_goal_space_rates(sys.argv[1] if len(sys.argv) > 1 else None)
+    print(f"(numpy {np.__version__}; EFR rates are best of 3 on this machine; authors' learned-goal rate ~160/s)")
 
 
 if __name__ == "__main__":

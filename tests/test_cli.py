@@ -115,3 +115,44 @@ def test_a_killed_run_leaves_nothing_that_looks_complete(tmp_path):
 def test_help_and_module_entry_point():
     done = imgep("explore", "--help")
     assert done.returncode == 0 and "--object-size" in done.stdout and "--controller" in done.stdout
+
+
+def test_dataset_train_and_explore_with_a_vae(tmp_path):
+    data, model, run = tmp_path / "d.npz", tmp_path / "vae.npz", tmp_path / "run"
+    done = imgep("dataset", "--env", "arm2balls", "--n", 300, "--seed", 1, "--out", data)
+    assert done.returncode == 0, done.stderr
+    done = imgep("train-vae", "--data", data, "--beta", 1, "--latents", 6, "--epochs", 2, "--seed", 0, "--out", model)
+    assert done.returncode == 0, done.stderr
+    assert "2 epochs" in done.stdout
+    done = imgep("explore", "--algo", "rge-vae", "--vae", model, "--episodes", 450, "--out", run)
+    assert done.returncode == 0, done.stderr
+    record = json.loads((run / "run.json").read_text())
+    assert record["config"]["bootstrap"] == 400
+    assert record["model"]["path"] == str(model) and len(record["model"]["fingerprint"]) == 64
+    assert record["goal_space"]["dim"] == 6
+    history = np.load(run / "history.npz")
+    assert history["encoding"].shape == (450, 6) and not np.isnan(history["encoding"]).any()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["explore", "--algo", "rge-vae", "--out", "{tmp}/r"], "--algo rge-vae: needs a trained model, --vae FILE"),
+        (["explore", "--algo", "rge-vae", "--vae", "{tmp}/none.npz", "--out", "{tmp}/r"], "none.npz: no such model"),
+        (["explore", "--algo", "rge-efr", "--vae", "{tmp}/x.npz", "--out", "{tmp}/r"], "does not use a trained model"),
+        (["explore", "--algo", "rge-vae", "--vae", "{tmp}/junk.npz", "--out", "{tmp}/r"], "junk.npz"),
+        (["train-vae", "--data", "{tmp}/none.npz", "--out", "{tmp}/m.npz"], "none.npz: no such dataset file"),
+        (["train-vae", "--data", "{tmp}/junk.npz", "--out", "{tmp}/m.npz"], "junk.npz: unreadable or truncated"),
+        (["train-vae", "--data", "{tmp}/floats.npz", "--out", "{tmp}/m.npz"], "dtype float64, expected (N, 64, 64, 3)"),
+        (["dataset", "--n", "0", "--out", "{tmp}/d.npz"], "argument --n: must be a positive integer"),
+        (["dataset", "--n", "5", "--out", "{tmp}/junk.npz"], "junk.npz: already exists"),
+    ],
+)
+def test_bad_model_and_dataset_inputs(tmp_path, args, message):
+    (tmp_path / "junk.npz").write_bytes(b"PK\x03\x04 not really")
+    np.savez(tmp_path / "floats.npz", images=np.zeros((4, 64, 64, 3)))
+    done = imgep(*[a.format(tmp=tmp_path) for a in args])
+    assert done.returncode == 2, done.stdout
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], done.stderr
+    assert not (tmp_path / "r").exists() and not (tmp_path / "m.npz").exists()

@@ -6,13 +6,14 @@ Bad input exits with status 2 and one line on stderr naming the flag or file and
 from __future__ import annotations
 
 import argparse
+import os
 import sys
-from dataclasses import fields
+from dataclasses import fields, replace
 from pathlib import Path
 
 import numpy as np
 
-from imgep.algorithms import ALGORITHMS
+from imgep.algorithms import ALGORITHMS, get_algorithm
 from imgep.envs import ENVIRONMENTS, Arm2BallsConfig
 from imgep.explorer import ExploreConfig
 from imgep.history import HISTORY_FILE, RunFormatError, load_history
@@ -73,12 +74,17 @@ def build_parser() -> Parser:
     ex.add_argument("--algo", choices=list(ALGORITHMS), required=True)
     ex.add_argument("--controller", choices=CONTROLLERS, default="dmp", help="motion primitive (default: dmp)")
     ex.add_argument("--episodes", type=positive_int, default=10_000, help="whole budget, bootstrap included")
-    ex.add_argument("--bootstrap", type=int_arg, default=ExploreConfig.bootstrap, help="random episodes first")
+    ex.add_argument(
+        "--bootstrap", type=int_arg, default=None, help="random episodes first (default: 100 EFR, 400 VAE, 2000 Online)"
+    )
     ex.add_argument("--noise", type=non_negative_float, default=ExploreConfig.noise, help="σ in parameter units")
     ex.add_argument("--n-explore", type=int_arg, default=ExploreConfig.n_explore, help="noisy episodes per goal")
     ex.add_argument("--n-exploit", type=int_arg, default=ExploreConfig.n_exploit, help="greedy episodes per goal")
     ex.add_argument("--module-epsilon", type=non_negative_float, default=ExploreConfig.module_epsilon)
     ex.add_argument("--interest-window", type=positive_int, default=ExploreConfig.interest_window)
+    ex.add_argument("--vae", type=Path, help="trained model file for rge-vae, rge-betavae, mge-betavae")
+    ex.add_argument("--goal-sampler", choices=("normal", "kde"), default="normal", help="latent goals (default: prior)")
+    ex.add_argument("--goal-bound", type=positive_float, default=2.5, help="latent goals are clipped to ±this")
     ex.add_argument("--seed", type=int_arg, default=0)
     ex.add_argument("--out", type=Path, required=True, help="run folder to create")
     ex.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
@@ -89,6 +95,28 @@ def build_parser() -> Parser:
     env.add_argument("--distractor-bound", type=positive_float, default=Arm2BallsConfig.distractor_bound)
     env.add_argument("--n-steps", type=positive_int, default=Arm2BallsConfig.n_steps)
 
+    ds = sub.add_parser("dataset", help="render a dataset of observations (ball, distractor uniform in [-1, 1]^4)")
+    ds.add_argument("--env", choices=sorted(ENVIRONMENTS), default="arm2balls")
+    ds.add_argument("--n", type=positive_int, default=10_000, help="number of images (default: 10000)")
+    ds.add_argument("--seed", type=int_arg, default=0)
+    ds.add_argument("--out", type=Path, required=True, help="dataset file to write (.npz)")
+    ds.add_argument("--overwrite", action="store_true")
+
+    tv = sub.add_parser("train-vae", help="train a VAE or β-VAE on a dataset and save the model file")
+    tv.add_argument("--data", type=Path, required=True, help="dataset file from `imgep dataset`")
+    tv.add_argument("--preset", choices=("vae", "betavae"), default="vae", help="defaults for the settings below")
+    tv.add_argument("--beta", type=positive_float, help="weight of the KL term")
+    tv.add_argument("--latents", type=positive_int, help="latent dimensions (default: 10)")
+    tv.add_argument("--capacity", type=non_negative_float, help="β-VAE capacity C_max in nats")
+    tv.add_argument("--capacity-steps", type=positive_int, help="iterations over which the capacity ramps up")
+    tv.add_argument("--epochs", type=positive_int)
+    tv.add_argument("--lr", type=positive_float)
+    tv.add_argument("--batch-size", type=positive_int)
+    tv.add_argument("--seed", type=int_arg, default=0)
+    tv.add_argument("--out", type=Path, required=True, help="model file to write")
+    tv.add_argument("--overwrite", action="store_true")
+    tv.add_argument("--no-progress", action="store_true")
+
     cov = sub.add_parser("coverage", help="print the coverage curve of a run folder")
     cov.add_argument("run", type=Path, help="run folder (holding history.npz)")
     cov.add_argument("--grid", type=positive_int, default=DEFAULT_GRID, help="cells per axis (default: 30)")
@@ -98,7 +126,10 @@ def build_parser() -> Parser:
 
 def configs_from_args(args: argparse.Namespace) -> tuple[Arm2BallsConfig, ExploreConfig]:
     """Validated configs; a bad value becomes a UsageError naming its flag."""
-    if args.algo != "rpe" and not 0 <= args.bootstrap <= args.episodes:
+    algorithm = get_algorithm(args.algo)
+    if args.bootstrap is None:
+        args.bootstrap = min(algorithm.bootstrap, args.episodes) if algorithm.goal_space else args.episodes
+    if algorithm.goal_space and not 0 <= args.bootstrap <= args.episodes:
         raise UsageError(f"--bootstrap {args.bootstrap}: must be between 0 and --episodes ({args.episodes})")
     if args.n_explore < 0 or args.n_exploit < 0 or args.n_explore + args.n_exploit == 0:
         raise UsageError(f"--n-explore {args.n_explore} --n-exploit {args.n_exploit}: need >= 0 each, > 0 in all")
@@ -109,16 +140,29 @@ def configs_from_args(args: argparse.Namespace) -> tuple[Arm2BallsConfig, Explor
     values = vars(args)
     env_config = Arm2BallsConfig(**{k: v for k, v in values.items() if k in env_names})
     explore = {k: v for k, v in values.items() if k in explore_names}
-    if args.algo == "rpe":
+    if algorithm.goal_space is None:
         explore["bootstrap"] = args.episodes
+    if algorithm.goal_space == "vae" and args.vae is None:
+        raise UsageError(f"--algo {args.algo}: needs a trained model, --vae FILE")
+    if algorithm.goal_space != "vae" and args.vae is not None:
+        raise UsageError(f"--vae {args.vae}: --algo {args.algo} does not use a trained model")
+    if args.vae is not None and not args.vae.is_file():
+        raise UsageError(f"--vae {args.vae}: no such model file")
     return env_config, ExploreConfig(**explore)
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
+    from imgep.algorithms import build_goal_space
+    from imgep.envs import Arm2Balls
     from imgep.runner import OutputFolderError, prepare_output, run_exploration
 
     try:
         env_config, explore_config = configs_from_args(args)
+        model = load_model_arg(args.vae)
+        try:  # refuse a model of the wrong kind before anything is written
+            build_goal_space(args.algo, Arm2Balls(env_config), model=model, sampler=args.goal_sampler)
+        except ValueError as exc:
+            raise UsageError(f"--vae {args.vae}: {exc}") from None
         prepare_output(args.out, args.overwrite)
     except (UsageError, OutputFolderError) as exc:
         raise UsageError(f"imgep explore: {exc}") from None
@@ -129,6 +173,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
             explore_config=explore_config,
             seed=args.seed,
             out=args.out,
+            model=model,
+            model_path=args.vae,
+            goal_sampler=args.goal_sampler,
+            goal_bound=args.goal_bound,
             progress=progress,
         )
     cov = record["coverage"]
@@ -143,6 +191,8 @@ def cmd_explore(args: argparse.Namespace) -> int:
 class progress_bar:
     """A tqdm bar on a terminal (stderr), nothing otherwise; yields a callback taking the episodes done."""
 
+    unit = "ep"
+
     def __init__(self, total: int, enabled: bool = True) -> None:
         self.total, self.enabled = total, enabled and sys.stderr.isatty()
         self.bar = None
@@ -152,12 +202,92 @@ class progress_bar:
             return None
         from tqdm import tqdm
 
-        self.bar = tqdm(total=self.total, unit="ep", file=sys.stderr, leave=False)
+        self.bar = tqdm(total=self.total, unit=self.unit, file=sys.stderr, leave=False)
         return lambda done: self.bar.update(done - self.bar.n)
 
     def __exit__(self, *exc) -> None:
         if self.bar is not None:
             self.bar.close()
+
+
+def load_model_arg(path: Path | None):
+    """The trained model named by --vae, or None; a bad file becomes a UsageError naming it."""
+    if path is None:
+        return None
+    from imgep.vae import ModelFormatError, load_vae
+
+    try:
+        return load_vae(path)
+    except ModelFormatError as exc:
+        raise UsageError(f"--vae {exc}") from None
+
+
+def refuse_existing(path: Path, overwrite: bool, flag: str = "--out") -> None:
+    """Check a single output file can be written: not there (or --overwrite), and its folder creatable."""
+    if path.exists() and (path.is_dir() or not overwrite):
+        raise UsageError(f"{flag} {path}: already exists (pass --overwrite to replace it)")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from None
+    if not os.access(path.parent, os.W_OK):
+        raise UsageError(f"{flag} {path}: cannot write there (folder not writable)")
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from imgep.datasets import save_dataset, uniform_dataset
+
+    refuse_existing(args.out, args.overwrite)
+    env = ENVIRONMENTS[args.env]()
+    data = uniform_dataset(env, args.n, np.random.default_rng(args.seed))
+    meta = save_dataset(args.out, data, seed=args.seed, env=env)
+    print(f"{args.n} observations (seed {args.seed}), fingerprint {meta['fingerprint'][:12]} -> {args.out}")
+    return 0
+
+
+def cmd_train_vae(args: argparse.Namespace) -> int:
+    from imgep.datasets import DatasetFormatError, load_dataset
+    from imgep.vae import PRESETS, save_vae, train_vae
+
+    refuse_existing(args.out, args.overwrite)
+    try:
+        data, _ = load_dataset(args.data)
+    except DatasetFormatError as exc:
+        raise UsageError(f"imgep train-vae: --data {exc}") from None
+    chosen = {
+        "beta": args.beta, "latents": args.latents, "capacity_max": args.capacity,
+        "capacity_steps": args.capacity_steps, "epochs": args.epochs, "lr": args.lr, "batch_size": args.batch_size,
+    }  # fmt: skip
+    config = replace(PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None})
+    with epoch_bar(config.epochs, enabled=not args.no_progress) as progress:
+        model = train_vae(data["images"], config, seed=args.seed, progress=progress)
+    save_vae(args.out, model)
+    last = model.training["history"][-1]
+    print(
+        f"{args.preset} β={config.beta} on {len(data['images'])} images, {config.epochs} epochs: "
+        f"loss {last['loss']:.2f} "
+        f"(reconstruction {last['reconstruction']:.2f}, KL {last['kl']:.2f}) -> {args.out}"
+    )
+    return 0
+
+
+class epoch_bar(progress_bar):
+    """A per-epoch tqdm bar showing the losses; the callback takes the epoch's dict of losses."""
+
+    unit = "epoch"
+
+    def __enter__(self):
+        update = super().__enter__()
+        if update is None:
+            return None
+
+        def on_epoch(stats: dict) -> None:
+            self.bar.set_postfix(
+                loss=f"{stats['loss']:.1f}", rec=f"{stats['reconstruction']:.1f}", kl=f"{stats['kl']:.2f}"
+            )
+            update(stats["epoch"])
+
+        return on_epoch
 
 
 def cmd_coverage(args: argparse.Namespace) -> int:
@@ -175,7 +305,7 @@ def cmd_coverage(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"explore": cmd_explore, "coverage": cmd_coverage}
+COMMANDS = {"explore": cmd_explore, "dataset": cmd_dataset, "train-vae": cmd_train_vae, "coverage": cmd_coverage}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,6 +8,7 @@ the last exploit episode reached. RPE is the same loop with no goal space: every
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -86,24 +87,17 @@ class Explorer:
 
     def __init__(self, env: Arm2Balls, goal_space: GoalSpace | None, config: ExploreConfig, seed: int) -> None:
         self.env, self.goal_space, self.config = env, goal_space, config
-        policy_rng, env_rng = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(2))
-        self.rng = policy_rng
+        policy_seq, env_seq, model_seq = np.random.SeedSequence(seed).spawn(3)
+        self.rng, env_rng = np.random.default_rng(policy_seq), np.random.default_rng(env_seq)
+        self.model_seed = int(model_seq.generate_state(1)[0])  # seeds a goal space trained during the run
         self.source = EpisodeSource(env, env_rng)
         dim = goal_space.dim if goal_space is not None else 0
         self.history = History(config.episodes, env.n_params, dim)
         self.policy = NearestNeighbourPolicy(
             capacity=config.episodes, n_params=env.n_params, dim=dim, noise=config.noise
         )
-        modules = goal_space.modules if goal_space is not None else ()
-        self.chooser = ModuleChooser(
-            max(len(modules), 1),
-            capacity=config.episodes,
-            dims=[len(m.dims) for m in modules] or [0],
-            epsilon=config.module_epsilon,
-            window=config.interest_window,
-            initial_interest=config.interest_init,
-            competence_max=config.competence_max,
-        )
+        self.timings = {"rollout": 0.0, "encode": 0.0, "nearest": 0.0}
+        self.chooser: ModuleChooser | None = None  # built once the goal space's modules are known
 
     def run(self, progress: Callable[[int], None] | None = None) -> History:
         """Run the whole budget; ``progress(n_done)`` is called now and then with the episode count."""
@@ -113,6 +107,11 @@ class Explorer:
             self._run_batch(self._uniform(min(cfg.chunk, n_random - start)), phase="bootstrap")
             if progress:
                 progress(self.history.size)
+        if self.goal_space is not None:
+            if not self.goal_space.fitted:
+                self._fit_on_bootstrap()
+            self.goal_space.start(self.history.encoding[: self.history.size])
+            self.chooser = self._make_chooser()
         blocks = 0
         while self.history.size < cfg.episodes:
             self._run_block()
@@ -123,20 +122,48 @@ class Explorer:
             progress(self.history.size)
         return self.history
 
+    def _make_chooser(self) -> ModuleChooser:
+        cfg, modules = self.config, self.goal_space.modules
+        return ModuleChooser(
+            len(modules),
+            capacity=cfg.episodes,
+            dims=[len(m.dims) for m in modules],
+            epsilon=cfg.module_epsilon,
+            window=cfg.interest_window,
+            initial_interest=cfg.interest_init,
+            competence_max=cfg.competence_max,
+        )
+
+    def _fit_on_bootstrap(self) -> None:
+        """Learn the goal space from the bootstrap outcomes alone, then encode them into the archive."""
+        rows = slice(0, self.history.size)
+        outcome = self.history.outcome(rows)
+        self.goal_space.fit(outcome, seed=self.model_seed)
+        codes = self.goal_space.encode(outcome)
+        self.history.encoding[rows] = codes
+        self.policy.add(self.history.params[rows], codes)
+
     def _uniform(self, n: int) -> np.ndarray:
         return self.rng.uniform(-1.0, 1.0, (n, self.env.n_params))
 
-    def _run_batch(self, params: np.ndarray, repeats: int | None = None, **labels) -> tuple[Outcome, np.ndarray | None]:
-        """Run and record ``params``; ``repeats`` names the archived episode they are an exact copy of."""
+    def _run_batch(self, params: np.ndarray, repeats: int | None = None, **labels) -> np.ndarray | None:
+        """Run and record ``params``; ``repeats`` names the archived episode they are an exact copy of.
+        Returns the encodings (k, G), or None while there is no goal space to encode in."""
+        started = time.perf_counter()
         if repeats is not None and self.env.deterministic_arm:
             outcome = self.source.repeat(self.history.outcome(slice(repeats, repeats + 1)))
         else:
             outcome = self.source.rollout(params)
-        codes = self.goal_space.encode(outcome) if self.goal_space is not None else None
+        self.timings["rollout"] += time.perf_counter() - started
+        codes = None
+        if self.goal_space is not None and self.goal_space.fitted:
+            started = time.perf_counter()
+            codes = self.goal_space.encode(outcome)
+            self.timings["encode"] += time.perf_counter() - started
         self.history.record(params, outcome, codes, **labels)
         if codes is not None:
             self.policy.add(params, codes)
-        return outcome, codes
+        return codes
 
     def _run_block(self) -> None:
         cfg = self.config
@@ -150,15 +177,15 @@ class Explorer:
         if n_explore:
             params = self._uniform(n_explore) if best is None else self.policy.perturb(best[0], n_explore, self.rng)
             start = self.policy.size
-            _, codes = self._run_batch(params, phase="explore", **labels)
+            codes = self._run_batch(params, phase="explore", **labels)
             best = self._nearest(goal, module.dims, start, best)
         n_exploit = min(cfg.n_exploit, left - n_explore)
         for i in range(n_exploit):
             if best is None:
-                _, codes = self._run_batch(self._uniform(1), phase="exploit", **labels)
+                codes = self._run_batch(self._uniform(1), phase="exploit", **labels)
             else:
                 params = self.policy.params[best[0]][None]
-                _, codes = self._run_batch(params, repeats=best[0], phase="exploit", **labels)
+                codes = self._run_batch(params, repeats=best[0], phase="exploit", **labels)
             if i + 1 < n_exploit:
                 best = self._nearest(goal, module.dims, self.policy.size - 1, best)
         # competence is judged on the last exploit episode, or on the block's best attempt if it had none
@@ -170,6 +197,10 @@ class Explorer:
         self, goal: np.ndarray, dims: tuple[int, ...], start: int = 0, best: tuple[int, float] | None = None
     ) -> tuple[int, float] | None:
         """Nearest archived episode over ``dims``; None while the module's outcomes are all identical."""
+        started = time.perf_counter()
         if best is None:
-            return self.policy.nearest(goal, dims) if self.policy.varied(dims) else None
-        return self.policy.nearest(goal, dims, start, best)
+            found = self.policy.nearest(goal, dims) if self.policy.varied(dims) else None
+        else:
+            found = self.policy.nearest(goal, dims, start, best)
+        self.timings["nearest"] += time.perf_counter() - started
+        return found

@@ -8,13 +8,14 @@ them. Learned goal spaces (VAE latents) implement the same contract.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
 from imgep.envs.arm2balls import Outcome
-from imgep.sampling import GoalSampler, UniformBox
+from imgep.sampling import ClippedNormal, GoalSampler, KernelDensity, UniformBox
 
 
 @dataclass(frozen=True)
@@ -31,8 +32,21 @@ class GoalSpace(Protocol):
     dim: int
     modules: tuple[Module, ...]
 
+    @property
+    def fitted(self) -> bool:
+        """False for a space still to be learned from the run's bootstrap (then ``fit`` is called)."""
+        ...
+
     def encode(self, outcome: Outcome) -> np.ndarray:
         """(N,) outcomes -> (N, dim) float64 encodings."""
+        ...
+
+    def fit(self, outcome: Outcome, *, seed: int) -> None:
+        """Learn the space from the bootstrap outcomes (only called when not ``fitted``)."""
+        ...
+
+    def start(self, codes: np.ndarray) -> None:
+        """Exploration starts; ``codes`` (n, dim) are the encodings archived so far."""
         ...
 
     def describe(self) -> dict:
@@ -57,8 +71,16 @@ class EngineeredGoalSpace:
         else:
             self.modules = (Module("distractor+ball", (0, 1, 2, 3), UniformBox(4, low, high)),)
 
+    fitted = True
+
     def encode(self, outcome: Outcome) -> np.ndarray:
         return np.concatenate((outcome.distractor, outcome.ball), axis=1)
+
+    def fit(self, outcome: Outcome, *, seed: int) -> None:
+        raise TypeError("the engineered goal space is not learned")
+
+    def start(self, codes: np.ndarray) -> None:
+        pass
 
     def describe(self) -> dict:
         return {
@@ -67,3 +89,106 @@ class EngineeredGoalSpace:
             "labels": list(self.labels),
             "modules": [{"name": m.name, "dims": list(m.dims), "sampler": m.sampler.describe()} for m in self.modules],
         }
+
+
+class LearnedGoalSpace:
+    """A goal space learned from images (Algorithms 2 and 3): the encoding is the VAE posterior mean μ(o).
+
+    The outcome is rendered as the agent sees it and encoded once per episode. Goals come from the prior N(0, I)
+    clipped to ±``bound`` or, with ``sampler="kde"``, from a kernel density of the encodings available when
+    exploration starts. ``modular`` sorts the latents by decreasing KL and makes consecutive pairs the modules;
+    the encoding's columns are then stored in that sorted order (``latent_order``).
+
+    Without a model the space is fitted on the run's own bootstrap observations (``fit``, the "Online" variant).
+    """
+
+    def __init__(
+        self,
+        env,
+        model=None,
+        *,
+        modular: bool = False,
+        sampler: str = "normal",
+        bound: float = 2.5,
+        train_config=None,
+        name: str = "vae",
+    ) -> None:
+        if sampler not in ("normal", "kde"):
+            raise ValueError(f"unknown goal sampler {sampler!r}; choose normal or kde")
+        self.env, self.modular, self.sampler_kind, self.bound = env, modular, sampler, bound
+        self.train_config, self.name = train_config, name
+        self.model = None
+        self.modules: tuple[Module, ...] = ()
+        self.trained_on: int | None = None
+        self.timings = {"render": 0.0, "encode": 0.0, "train": 0.0}
+        if model is not None:
+            self._use(model)
+
+    @property
+    def fitted(self) -> bool:
+        return self.model is not None
+
+    @property
+    def dim(self) -> int:
+        return self.model.latents if self.model is not None else self.train_config.latents
+
+    def fit(self, outcome: Outcome, *, seed: int, progress=None) -> None:
+        """Train the VAE on the observations of ``outcome`` (the bootstrap episodes), then use it."""
+        from imgep.vae import train_vae
+
+        images = self._observe(outcome)
+        started = time.perf_counter()
+        model = train_vae(images, self.train_config, seed=seed, progress=progress)
+        self.timings["train"] += time.perf_counter() - started
+        self.trained_on = len(images)
+        self._use(model)
+
+    def encode(self, outcome: Outcome) -> np.ndarray:
+        images = self._observe(outcome)
+        started = time.perf_counter()
+        codes = self.model.encode(images)
+        self.timings["encode"] += time.perf_counter() - started
+        return codes[:, self.latent_order] if self.modular else codes
+
+    def start(self, codes: np.ndarray) -> None:
+        """Exploration begins with these encodings (n, dim): the moment a KDE goal sampler is fitted."""
+        if self.sampler_kind == "kde":
+            self.modules = tuple(
+                Module(m.name, m.dims, _fit_kde(codes[:, list(m.dims)], self.bound, m.name)) for m in self.modules
+            )
+
+    def describe(self) -> dict:
+        return {
+            "name": self.name,
+            "dim": self.dim,
+            "model": self.model.describe() if self.model is not None else None,
+            "trained_on_bootstrap": self.trained_on,
+            "latent_order": self.latent_order.tolist() if self.modular else None,
+            "modules": [{"name": m.name, "dims": list(m.dims), "sampler": m.sampler.describe()} for m in self.modules],
+        }
+
+    def _observe(self, outcome: Outcome) -> np.ndarray:
+        started = time.perf_counter()
+        images = self.env.observe(outcome)
+        self.timings["render"] += time.perf_counter() - started
+        return images
+
+    def _use(self, model) -> None:
+        self.model = model
+        latents = model.latents
+        self.latent_order = np.argsort(-np.asarray(model.training["kl_per_latent"], dtype=np.float64), kind="stable")
+        if self.modular:
+            pairs = [tuple(range(i, min(i + 2, latents))) for i in range(0, latents, 2)]
+            names = [f"latents {'+'.join(str(self.latent_order[d]) for d in dims)}" for dims in pairs]
+            self.modules = tuple(
+                Module(n, d, ClippedNormal(len(d), self.bound)) for n, d in zip(names, pairs, strict=True)
+            )
+        else:
+            self.modules = (Module("all latents", tuple(range(latents)), ClippedNormal(latents, self.bound)),)
+
+
+def _fit_kde(codes: np.ndarray, bound: float, module: str) -> KernelDensity:
+    try:
+        return KernelDensity(codes, bound)
+    except np.linalg.LinAlgError:
+        raise ValueError(f"kde goal sampler: the encodings of module '{module}' are degenerate") from None

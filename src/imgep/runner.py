@@ -9,7 +9,7 @@ from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
 
-from imgep.algorithms import ALGORITHMS, build_goal_space
+from imgep.algorithms import build_goal_space, get_algorithm
 from imgep.envs.arm2balls import Arm2Balls, Arm2BallsConfig
 from imgep.explorer import ExploreConfig, Explorer
 from imgep.history import HISTORY_FILE, RECORD_FILE, save_history, write_json
@@ -17,6 +17,7 @@ from imgep.metrics import coverage_record
 from imgep.provenance import environment
 
 FORMAT_VERSION = 1
+MODEL_FILE = "vae.npz"  # the goal-space model a run trained on its own bootstrap (rge-online)
 
 
 class OutputFolderError(ValueError):
@@ -56,21 +57,39 @@ def run_exploration(
     explore_config: ExploreConfig,
     seed: int,
     out: Path,
+    model=None,
+    model_path: Path | None = None,
+    goal_sampler: str = "normal",
+    goal_bound: float = 2.5,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
-    """Run one exploration into ``out`` (already prepared) and return its record."""
-    if algo not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {algo!r}")
+    """Run one exploration into ``out`` (already prepared) and return its record.
+
+    ``model`` is the trained VAE a "vae" algorithm explores with (loaded from ``model_path`` when not given).
+    """
+    algorithm = get_algorithm(algo)
     env = Arm2Balls(env_config)
-    if algo == "rpe":
+    if algorithm.goal_space is None:
         explore_config = ExploreConfig(**{**asdict(explore_config), "bootstrap": explore_config.episodes})
-    goal_space = build_goal_space(algo, env)
+    if model is None and model_path is not None:
+        from imgep.vae import load_vae
+
+        model = load_vae(model_path)
+    goal_space = build_goal_space(algo, env, model=model, sampler=goal_sampler, bound=goal_bound)
     explorer = Explorer(env, goal_space, explore_config, seed)
     started = time.perf_counter()
     history = explorer.run(progress)
     loop_seconds = time.perf_counter() - started
     arrays = history.arrays()
     sha = save_history(Path(out) / HISTORY_FILE, arrays)
+    model_record = None
+    if goal_space is not None and getattr(goal_space, "model", None) is not None:
+        model_record = {"path": str(model_path) if model_path else MODEL_FILE, **goal_space.model.describe()}
+        if model_path is None:  # trained during the run: keep it beside the history for diagnostics
+            from imgep.vae import save_vae
+
+            save_vae(Path(out) / MODEL_FILE, goal_space.model)
+    timings = {**explorer.timings, **getattr(goal_space, "timings", {})}
     record = {
         "format": FORMAT_VERSION,
         "status": "complete",
@@ -79,13 +98,20 @@ def run_exploration(
         "controller": env_config.controller,
         "n_params": env.n_params,
         "seed": seed,
-        "config": {**asdict(explore_config), "env": asdict(env_config)},
+        "config": {
+            **asdict(explore_config),
+            "env": asdict(env_config),
+            "goal_sampler": goal_sampler,
+            "goal_bound": goal_bound,
+        },  # fmt: skip
         "goal_space": goal_space.describe() if goal_space is not None else None,
-        "interest": explorer.chooser.interest.tolist(),
+        "model": model_record,
+        "interest": explorer.chooser.interest.tolist() if explorer.chooser is not None else None,
         "provenance": environment(),
         "wall_seconds": time.perf_counter() - started,
         "loop_seconds": loop_seconds,
         "episodes_per_second": explore_config.episodes / loop_seconds,
+        "timings": timings,
         "ball_moved_fraction": float((arrays["grasp_step"] >= 0).mean()),
         "coverage": coverage_record(arrays["ball"]),
         "history_sha256": sha,

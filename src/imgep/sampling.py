@@ -35,6 +35,38 @@ class UniformBox:
         return {"kind": "uniform", "dim": self.dim, "low": self.low, "high": self.high}
 
 
+class ClippedNormal:
+    """Goals from the VAE prior N(0, I) clipped to [-bound, bound] (the authors' 'normal' interest model)."""
+
+    def __init__(self, dim: int, bound: float = 2.5) -> None:
+        self.dim, self.bound = dim, bound
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        return np.clip(rng.standard_normal(self.dim), -self.bound, self.bound)
+
+    def describe(self) -> dict:
+        return {"kind": "normal", "dim": self.dim, "bound": self.bound}
+
+
+class KernelDensity:
+    """Goals from a Gaussian KDE of encoded outcomes (Algorithm 2's estimate of γ), clipped to ±bound.
+
+    ``codes`` (n, dim) are the encodings the density is fitted on; Scott's rule sets the bandwidth.
+    """
+
+    def __init__(self, codes: np.ndarray, bound: float = 2.5) -> None:
+        from scipy.stats import gaussian_kde
+
+        self.dim, self.bound, self.n_fitted = codes.shape[1], bound, len(codes)
+        self._kde = gaussian_kde(codes.T)
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        return np.clip(self._kde.resample(1, seed=rng)[:, 0], -self.bound, self.bound)
+
+    def describe(self) -> dict:
+        return {"kind": "kde", "dim": self.dim, "bound": self.bound, "fitted_on": self.n_fitted}
+
+
 class ModuleChooser:
     """Learning-progress interest per module and the ε-greedy proportional choice among modules.
 

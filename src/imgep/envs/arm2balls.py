@@ -145,7 +145,6 @@ class Arm2Balls:
             out.trajectories = {"q": q, "hand": hand, "ball": ball_path, "distractor": distractor}
         return out
 
-
     def observe(self, outcome: Outcome) -> np.ndarray:
         """The agent's 64×64 RGB observations of the final states, (N, 64, 64, 3) uint8 (arm not drawn)."""
         from imgep.envs.render import render_observations

@@ -1,0 +1,765 @@
+"""Variational auto-encoders that learn the goal space from the agent's observations.
+
+The network is the authors' simulation architecture ('cnn'): a 4-layer stride-2 convolutional encoder with a
+2-layer MLP head giving the posterior mean and log-variance of ``L`` latents, and the mirrored decoder giving
+Bernoulli logits for every pixel and channel.  The loss is the β-VAE objective with the capacity ramp of
+Burgess et al. (2018)::
+
+    loss(n) = BCE(logits, x) / batch + c(n) * β * |mean_batch KL(q(z|x) || N(0, I)) - C(n)|
+    C(n) = C_max * min(1, n / D_C)        c(n) = min(1, 0.01 + n / T_a)
+
+where ``n`` is the 1-based index of the optimisation step.  The defaults (β = 1, C_max = 0, D_C = T_a = 1) make
+it the plain VAE of the paper's "VAE" condition; the ``betavae`` preset is the modular variant's β-VAE.
+
+Training is deterministic: one ``torch.Generator`` seeded by the seed drives the initialisation, the shuffling and
+the reparameterisation noise, with deterministic algorithms and a recorded thread count.  A trained model is saved
+as one self-describing ``.npz`` (float32 weights under ``w/<state-dict key>`` plus a JSON ``meta`` entry); no
+pickles are written or read.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import math
+import os
+import time
+import zipfile
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+import torch.utils.deterministic
+from torch import nn
+
+from imgep.envs.render import render_observations
+from imgep.history import atomic_write
+
+__all__ = [
+    "ARCHITECTURES",
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "PRESETS",
+    "Architecture",
+    "ConvVAE",
+    "ModelFormatError",
+    "TrainedVAE",
+    "VAEConfig",
+    "anneal_factor",
+    "bench_encode",
+    "bench_training",
+    "build_network",
+    "capacity_target",
+    "check_image_batch",
+    "evaluate_reconstructions",
+    "fingerprint_images",
+    "kl_divergence",
+    "load_vae",
+    "preset",
+    "sample_training_images",
+    "save_vae",
+    "train_vae",
+]
+
+FORMAT_NAME = "imgep-vae"
+FORMAT_VERSION = 1
+ARCHITECTURES = ("cnn",)
+_WEIGHT_PREFIX = "w/"
+_META_KEY = "meta"
+_ENCODE_BATCH = 1024
+_HIDDEN, _FEATURES, _MAPS = 256, 32, 4  # MLP width; conv channels; side of the smallest feature map
+
+
+class ModelFormatError(ValueError):
+    """A model file that is missing, unreadable, foreign or inconsistent with its recorded architecture."""
+
+
+# ----------------------------------------------------------------------------------------------------------
+# helpers
+# ----------------------------------------------------------------------------------------------------------
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+def _is_real(value: object) -> bool:
+    return (
+        isinstance(value, (int, float, np.integer, np.floating))
+        and not isinstance(value, bool)
+        and math.isfinite(value)
+    )
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())
+
+
+def _dataclass_from_dict(cls: type, data: object, what: str):
+    """``cls(**data)`` for a JSON object with only known fields; ValueError naming the problem otherwise."""
+    if not isinstance(data, dict):
+        raise ValueError(f"{what}: expected a JSON object, got {type(data).__name__}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ValueError(f"{what}: unknown fields {unknown}")
+    return cls(**data)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# architecture and configuration
+# ----------------------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Architecture:
+    """The recorded shape of a network: which family, input image side and channels, number of latents."""
+
+    name: str = "cnn"
+    image_size: int = 64
+    channels: int = 3
+    latents: int = 10
+
+    def __post_init__(self) -> None:
+        if self.name not in ARCHITECTURES:
+            raise ValueError(f"architecture: unknown name {self.name!r}, expected one of {list(ARCHITECTURES)}")
+        for field in ("image_size", "channels", "latents"):
+            value = getattr(self, field)
+            if not _is_int(value) or value < 1:
+                raise ValueError(f"architecture: {field} must be a positive integer, got {value!r}")
+        if self.name == "cnn" and self.image_size != 64:
+            raise ValueError(f"architecture: 'cnn' needs image_size 64, got {self.image_size}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: object) -> Architecture:
+        return _dataclass_from_dict(cls, data, "architecture")
+
+
+@dataclass(frozen=True)
+class VAEConfig:
+    """Hyper-parameters of one training run (schedules count optimisation steps, 1-based).
+
+    ``threads`` is the torch intra-op thread count used for training; ``None`` means all CPUs this process may
+    use.  The value actually used is recorded in the model's metadata.
+    """
+
+    latents: int = 10
+    beta: float = 1.0
+    capacity_max: float = 0.0
+    capacity_steps: int = 1
+    anneal_steps: int = 1
+    lr: float = 1e-3
+    batch_size: int = 128
+    epochs: int = 40
+    threads: int | None = None
+    architecture: str = "cnn"
+
+    def __post_init__(self) -> None:
+        for field in ("latents", "capacity_steps", "anneal_steps", "batch_size", "epochs"):
+            value = getattr(self, field)
+            if not _is_int(value) or value < 1:
+                raise ValueError(f"VAEConfig: {field} must be a positive integer, got {value!r}")
+        for field in ("beta", "capacity_max"):
+            value = getattr(self, field)
+            if not _is_real(value) or value < 0:
+                raise ValueError(f"VAEConfig: {field} must be a finite number >= 0, got {value!r}")
+        if not _is_real(self.lr) or self.lr <= 0:
+            raise ValueError(f"VAEConfig: lr must be a finite number > 0, got {self.lr!r}")
+        if self.threads is not None and (not _is_int(self.threads) or self.threads < 1):
+            raise ValueError(f"VAEConfig: threads must be None or a positive integer, got {self.threads!r}")
+        self.network()  # validates the architecture name
+
+    def network(self) -> Architecture:
+        """The architecture this configuration trains (RGB 64x64 observations)."""
+        return Architecture(name=self.architecture, latents=self.latents)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: object) -> VAEConfig:
+        return _dataclass_from_dict(cls, data, "config")
+
+
+# 'betavae': the modular variant's β-VAE.  β = 10 presses the latents towards independent factors; the capacity
+# ramp lets the KL grow to C_max = 20 nats, a little under what the plain VAE spends on these scenes (~27 nats),
+# enough for 4 position coordinates at sub-pixel resolution (~5 nats each).  The ramp spans 2400 steps, about 30
+# of the 50 epochs on 10,000 images; T_a = 200 steps of KL warm-up avoid posterior collapse at the start.
+PRESETS: dict[str, VAEConfig] = {
+    "vae": VAEConfig(),
+    "betavae": VAEConfig(beta=10.0, capacity_max=20.0, capacity_steps=2400, anneal_steps=200, epochs=50),
+}
+
+
+def preset(name: str, **overrides: object) -> VAEConfig:
+    """The named preset (``'vae'`` or ``'betavae'``) with some fields replaced."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown VAE preset {name!r}, expected one of {sorted(PRESETS)}")
+    return dataclasses.replace(PRESETS[name], **overrides)
+
+
+def capacity_target(step: int, capacity_max: float, capacity_steps: int) -> float:
+    """C(n) = C_max * min(1, n / D_C): the KL the loss steers towards at optimisation step n (1-based)."""
+    return capacity_max * min(1.0, step / capacity_steps)
+
+
+def anneal_factor(step: int, anneal_steps: int) -> float:
+    """c(n) = min(1, 0.01 + n / T_a): the weight of the KL term at optimisation step n (1-based)."""
+    return min(1.0, 0.01 + step / anneal_steps)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the network
+# ----------------------------------------------------------------------------------------------------------
+class ConvVAE(nn.Module):
+    """The 'cnn' encoder/decoder; parameter keys ``encoder.<i>.*`` and ``decoder.<i>.*``."""
+
+    def __init__(self, architecture: Architecture) -> None:
+        super().__init__()
+        self.architecture = architecture
+        c, f, h, n = architecture.channels, _FEATURES, _HIDDEN, architecture.latents
+        flat = f * _MAPS * _MAPS
+        self.encoder = nn.Sequential(
+            *_conv_stack([c, f, f, f, f], nn.Conv2d, final_relu=True),
+            nn.Flatten(),
+            nn.Linear(flat, h),
+            nn.ReLU(inplace=True),
+            nn.Linear(h, h),
+            nn.ReLU(inplace=True),
+            nn.Linear(h, 2 * n),
+        )
+        self.decoder = nn.Sequential(
+            nn.Linear(n, h),
+            nn.ReLU(inplace=True),
+            nn.Linear(h, flat),
+            nn.ReLU(inplace=True),
+            nn.Unflatten(1, (f, _MAPS, _MAPS)),
+            *_conv_stack([f, f, f, f, c], nn.ConvTranspose2d, final_relu=False),
+        )
+
+    def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """x (N, C, 64, 64) in [0, 1] -> posterior mean and log-variance, each (N, L)."""
+        return self.encoder(x).chunk(2, dim=1)
+
+    def decode(self, z: torch.Tensor) -> torch.Tensor:
+        """z (N, L) -> pixel logits (N, C, 64, 64), no output activation."""
+        return self.decoder(z)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """x (N, C, 64, 64) -> logits of the reconstruction from the posterior mean (N, C, 64, 64)."""
+        return self.decode(self.encode(x)[0])
+
+
+def _conv_stack(channels: list[int], layer: type[nn.Module], *, final_relu: bool) -> list[nn.Module]:
+    """4x4 / stride 2 / padding 1 (transposed) convolutions between consecutive channel counts, ReLU between."""
+    modules: list[nn.Module] = []
+    for i, (c_in, c_out) in enumerate(zip(channels[:-1], channels[1:], strict=True)):
+        modules.append(layer(c_in, c_out, 4, 2, 1))
+        if final_relu or i < len(channels) - 2:
+            modules.append(nn.ReLU(inplace=True))
+    return modules
+
+
+def build_network(architecture: Architecture, generator: torch.Generator | None = None) -> ConvVAE:
+    """A network for ``architecture``; initialised from ``generator``, or left uninitialised when it is None.
+
+    The modules are built on the meta device, so building never draws from torch's global generator.
+    """
+    net = _meta_network(architecture).to_empty(device="cpu")
+    if generator is not None:
+        _init_weights(net, generator)
+    # channels_last makes oneDNN skip layout reorders around every convolution (~15% faster training on CPU)
+    return net.to(memory_format=torch.channels_last)
+
+
+def _meta_network(architecture: Architecture) -> ConvVAE:
+    """The network on the meta device: shapes without storage."""
+    with torch.device("meta"):
+        return ConvVAE(architecture)
+
+
+@torch.no_grad()
+def _init_weights(net: nn.Module, generator: torch.Generator) -> None:
+    """PyTorch's default initialisation, drawn from ``generator``.
+
+    ``kaiming_uniform_(a=sqrt(5))`` of the weights and the bias rule both reduce to U(-1/sqrt(fan_in), +...), with
+    torch's fan_in = size(1) * kernel area (for transposed convolutions this is out_channels * 16).
+    """
+    for module in net.modules():
+        if isinstance(module, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
+            weight = module.weight
+            bound = 1.0 / math.sqrt(weight.shape[1] * math.prod(weight.shape[2:]))
+            weight.uniform_(-bound, bound, generator=generator)
+            module.bias.uniform_(-bound, bound, generator=generator)
+
+
+def kl_divergence(mu: torch.Tensor, logvar: torch.Tensor) -> torch.Tensor:
+    """KL(N(mu, diag exp(logvar)) || N(0, I)) per sample and latent, (N, L)."""
+    return -0.5 * (1.0 + logvar - mu.square() - logvar.exp())
+
+
+# ----------------------------------------------------------------------------------------------------------
+# data
+# ----------------------------------------------------------------------------------------------------------
+def check_image_batch(images: object, expected_size: int = 64, channels: int = 3) -> np.ndarray:
+    """Return ``images`` as a C-contiguous uint8 array (N, size, size, channels) or raise ValueError."""
+    expected = f"a uint8 array of shape (N, {expected_size}, {expected_size}, {channels})"
+    if not isinstance(images, np.ndarray):
+        raise ValueError(f"images: expected {expected}, got {type(images).__name__}")
+    if images.dtype != np.uint8:
+        raise ValueError(f"images: expected {expected}, got dtype {images.dtype} with shape {images.shape}")
+    if images.ndim != 4 or images.shape[1:] != (expected_size, expected_size, channels):
+        raise ValueError(f"images: expected {expected}, got shape {images.shape}")
+    return np.ascontiguousarray(images)
+
+
+def fingerprint_images(images: np.ndarray) -> str:
+    """sha256 hex of a uint8 image array: of its shape as JSON (e.g. ``[N, 64, 64, 3]``) then its C-order bytes."""
+    if not isinstance(images, np.ndarray) or images.dtype != np.uint8:
+        raise ValueError(f"images: expected a uint8 array, got {getattr(images, 'dtype', type(images).__name__)}")
+    digest = hashlib.sha256(json.dumps(list(images.shape)).encode())
+    digest.update(memoryview(np.ascontiguousarray(images)).cast("B"))
+    return digest.hexdigest()
+
+
+def sample_training_images(n_images: int, *, seed: int) -> np.ndarray:
+    """Renders of ball and distractor positions uniform in [-1, 1]^4 (the "VAE" condition's data), (N, 64, 64, 3)."""
+    positions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n_images, 4))
+    return render_observations(positions[:, :2], positions[:, 2:])
+
+
+def _to_input(images: torch.Tensor) -> torch.Tensor:
+    """uint8 (N, H, W, C) -> float32 (N, C, H, W) in [0, 1], channels_last in memory (no transposing copy)."""
+    return images.permute(0, 3, 1, 2).float().div_(255.0)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the trained model
+# ----------------------------------------------------------------------------------------------------------
+class TrainedVAE:
+    """A trained network in eval mode with its configuration and training metadata."""
+
+    def __init__(self, network: ConvVAE, config: VAEConfig, training: dict) -> None:
+        if network.architecture != config.network():
+            raise ValueError(f"network architecture {network.architecture} does not match the config's")
+        self.network = network.eval()
+        self.config = config
+        self.training = training
+        for p in self.network.parameters():
+            p.requires_grad_(False)
+
+    @property
+    def architecture(self) -> Architecture:
+        return self.network.architecture
+
+    @property
+    def latents(self) -> int:
+        return self.architecture.latents
+
+    def encode(self, images: np.ndarray) -> np.ndarray:
+        """Posterior means of uint8 images (N, 64, 64, 3) -> float64 (N, L)."""
+        return self._map(images, lambda x: self.network.encode(x)[0], self.latents).astype(np.float64)
+
+    def reconstruct(self, images: np.ndarray) -> np.ndarray:
+        """Decoded posterior means, uint8 (N, 64, 64, 3)."""
+        arch = self.architecture
+        out = self._map(images, self._reconstruct_batch, (arch.image_size, arch.image_size, arch.channels))
+        return out
+
+    def logits(self, images: np.ndarray) -> np.ndarray:
+        """Decoder logits of the posterior means, float32 (N, 3, 64, 64)."""
+        arch = self.architecture
+        return self._map(images, self.network, (arch.channels, arch.image_size, arch.image_size))
+
+    def kl_per_latent(self, images: np.ndarray) -> np.ndarray:
+        """Mean over images of the KL of each latent, float64 (L,)."""
+        images = self._check(images)
+        total = torch.zeros(self.latents, dtype=torch.float64)
+        with torch.inference_mode():
+            for start in range(0, len(images), _ENCODE_BATCH):
+                x = _to_input(torch.from_numpy(images[start : start + _ENCODE_BATCH]))
+                total += kl_divergence(*self.network.encode(x)).sum(0, dtype=torch.float64)
+        return (total / max(len(images), 1)).numpy()
+
+    @cached_property
+    def fingerprint(self) -> str:
+        """sha256 hex of the weights (key, shape and float32 bytes of every tensor, in key order)."""
+        return _weights_fingerprint(self.state_arrays())
+
+    def state_arrays(self) -> dict[str, np.ndarray]:
+        """The weights as C-contiguous float32 numpy arrays keyed like the state dict."""
+        state = self.network.state_dict()
+        return {k: np.ascontiguousarray(v.detach().numpy(), dtype=np.float32) for k, v in state.items()}
+
+    def describe(self) -> dict:
+        """JSON-able description: format, architecture, configuration, training metadata and fingerprint."""
+        return {
+            "format": FORMAT_NAME,
+            "version": FORMAT_VERSION,
+            "architecture": self.architecture.to_dict(),
+            "config": self.config.to_dict(),
+            "training": self.training,
+            "fingerprint": self.fingerprint,
+        }
+
+    def _check(self, images: np.ndarray) -> np.ndarray:
+        return check_image_batch(images, self.architecture.image_size, self.architecture.channels)
+
+    def _reconstruct_batch(self, x: torch.Tensor) -> torch.Tensor:
+        probs = torch.sigmoid(self.network(x)).mul_(255.0).round_()
+        return probs.to(torch.uint8).permute(0, 2, 3, 1)
+
+    def _map(self, images: np.ndarray, fn: Callable[[torch.Tensor], torch.Tensor], trailing: tuple | int) -> np.ndarray:
+        """Apply ``fn`` to batches of ``images`` converted to network input; stack the results into numpy."""
+        images = self._check(images)
+        with torch.inference_mode():
+            if len(images) <= _ENCODE_BATCH:  # the common tiny-batch case: no preallocation, no copy
+                return fn(_to_input(torch.from_numpy(images))).numpy()
+            trailing = (trailing,) if isinstance(trailing, int) else trailing
+            out = None
+            for start in range(0, len(images), _ENCODE_BATCH):
+                y = fn(_to_input(torch.from_numpy(images[start : start + _ENCODE_BATCH]))).numpy()
+                if out is None:
+                    out = np.empty((len(images), *trailing), dtype=y.dtype)
+                out[start : start + len(y)] = y
+            return out
+
+
+def _weights_fingerprint(arrays: dict[str, np.ndarray]) -> str:
+    digest = hashlib.sha256()
+    for key in sorted(arrays):
+        arr = np.ascontiguousarray(arrays[key], dtype=np.float32)
+        digest.update(json.dumps([key, list(arr.shape)]).encode())
+        digest.update(memoryview(arr).cast("B"))
+    return digest.hexdigest()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# training
+# ----------------------------------------------------------------------------------------------------------
+def default_threads() -> int:
+    """The number of CPUs this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+@contextlib.contextmanager
+def _training_settings(threads: int) -> Iterator[None]:
+    """Deterministic algorithms and ``threads`` intra-op threads inside; the previous global settings after."""
+    previous = (
+        torch.get_num_threads(),
+        torch.are_deterministic_algorithms_enabled(),
+        torch.is_deterministic_algorithms_warn_only_enabled(),
+        torch.utils.deterministic.fill_uninitialized_memory,
+    )
+    torch.set_num_threads(threads)
+    torch.use_deterministic_algorithms(True)
+    # deterministic mode NaN-fills every new tensor; ours are all written before being read, and the fills
+    # cost ~10% of a training step
+    torch.utils.deterministic.fill_uninitialized_memory = False
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous[0])
+        torch.use_deterministic_algorithms(previous[1], warn_only=previous[2])
+        torch.utils.deterministic.fill_uninitialized_memory = previous[3]
+
+
+def train_vae(
+    images: np.ndarray,
+    config: VAEConfig = VAEConfig(),  # noqa: B008 (frozen, hence a safe default)
+    *,
+    seed: int,
+    progress: Callable[[dict], None] | None = None,
+) -> TrainedVAE:
+    """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights.
+
+    ``progress`` receives one dict per epoch: epoch (1-based), epochs, loss, reconstruction (BCE per image), kl
+    (per image, nats), capacity and anneal (at the epoch's last step), seconds (the epoch's wall time).
+    """
+    arch = config.network()
+    images = check_image_batch(images, arch.image_size, arch.channels)
+    if len(images) == 0:
+        raise ValueError("images: expected at least one training image, got shape (0, ...)")
+    if not _is_int(seed) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    threads = config.threads or default_threads()
+    started = time.perf_counter()
+    with _training_settings(threads):
+        generator = torch.Generator().manual_seed(int(seed))
+        net = build_network(arch, generator)
+        history = _fit(net, torch.from_numpy(images), config, generator, progress)
+    model = TrainedVAE(net, config, {})
+    kl = model.kl_per_latent(images)
+    model.training = {
+        "seed": int(seed),
+        "threads": threads,
+        "torch_version": torch.__version__,
+        "deterministic": True,
+        "images_sha256": fingerprint_images(images),
+        "n_images": len(images),
+        "epochs": config.epochs,
+        "steps": history[-1]["step"] if history else 0,
+        "beta": config.beta,
+        "capacity_max": config.capacity_max,
+        "capacity_steps": config.capacity_steps,
+        "anneal_steps": config.anneal_steps,
+        "history": [{k: e[k] for k in ("epoch", "loss", "reconstruction", "kl", "seconds")} for e in history],
+        "kl_per_latent": [float(v) for v in kl],
+        "wall_seconds": time.perf_counter() - started,
+    }
+    return model
+
+
+def _fit(
+    net: ConvVAE,
+    data: torch.Tensor,
+    config: VAEConfig,
+    generator: torch.Generator,
+    progress: Callable[[dict], None] | None,
+) -> list[dict]:
+    """Run the epochs on uint8 data (N, H, W, C); returns the per-epoch statistics."""
+    net.train()
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
+    history, step = [], 0
+    for epoch in range(1, config.epochs + 1):
+        t0 = time.perf_counter()
+        sums = np.zeros(3)
+        for batch in torch.randperm(len(data), generator=generator).split(config.batch_size):
+            step += 1
+            terms = _train_step(net, optimiser, _to_input(data[batch]), config, step, generator)
+            if not math.isfinite(terms[0]):
+                raise FloatingPointError(
+                    f"VAE training diverged at epoch {epoch}, step {step} (loss {terms[0]}); try a smaller lr "
+                    f"than {config.lr}"
+                )
+            sums += np.asarray(terms) * len(batch)
+        loss, rec, kl = (sums / len(data)).tolist()
+        stats = {
+            "epoch": epoch,
+            "epochs": config.epochs,
+            "step": step,
+            "loss": loss,
+            "reconstruction": rec,
+            "kl": kl,
+            "capacity": capacity_target(step, config.capacity_max, config.capacity_steps),
+            "anneal": anneal_factor(step, config.anneal_steps),
+            "seconds": time.perf_counter() - t0,
+        }
+        history.append(stats)
+        if progress is not None:
+            progress(dict(stats))
+    net.eval()
+    return history
+
+
+def _train_step(
+    net: ConvVAE,
+    optimiser: torch.optim.Optimizer,
+    x: torch.Tensor,
+    config: VAEConfig,
+    step: int,
+    generator: torch.Generator,
+) -> tuple[float, float, float]:
+    """One Adam step on a batch x (B, C, H, W); returns (loss, reconstruction, KL), each per image."""
+    mu, logvar = net.encode(x)
+    z = mu + torch.randn(mu.shape, generator=generator) * torch.exp(0.5 * logvar)
+    rec = F.binary_cross_entropy_with_logits(net.decode(z), x, reduction="sum") / len(x)
+    kl = kl_divergence(mu, logvar).sum(1).mean()
+    target = capacity_target(step, config.capacity_max, config.capacity_steps)
+    loss = rec + anneal_factor(step, config.anneal_steps) * config.beta * (kl - target).abs()
+    optimiser.zero_grad(set_to_none=True)
+    loss.backward()
+    optimiser.step()
+    return loss.item(), rec.item(), kl.item()
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the model file
+# ----------------------------------------------------------------------------------------------------------
+def save_vae(path: str | os.PathLike, model: TrainedVAE) -> str:
+    """Write ``model`` to one ``.npz`` file atomically; returns the model's fingerprint."""
+    arrays = model.state_arrays()
+    meta = {**model.describe(), "weights_sha256": _weights_fingerprint(arrays)}
+    meta.pop("fingerprint")
+    text = json.dumps(meta, allow_nan=False, sort_keys=True)
+    entries = {_META_KEY: np.array(text), **{_WEIGHT_PREFIX + k: v for k, v in arrays.items()}}
+    atomic_write(Path(path), lambda f: np.savez(f, **entries))
+    return meta["weights_sha256"]
+
+
+def load_vae(path: str | os.PathLike) -> TrainedVAE:
+    """Read a file written by :func:`save_vae`; raises ModelFormatError naming the path and the problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelFormatError(f"{path}: no such model file")
+    try:
+        meta, arrays = _read_entries(path)
+    except ModelFormatError:
+        raise
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
+        raise ModelFormatError(
+            _one_line(f"{path}: unreadable or corrupt model file ({type(exc).__name__}: {exc})")
+        ) from None
+    try:
+        return _model_from(meta, arrays)
+    except ModelFormatError as exc:
+        raise ModelFormatError(f"{path}: {exc}") from None
+
+
+def _read_entries(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """The parsed meta entry and the weight arrays (keys without the ``w/`` prefix) of an npz file."""
+    loaded = np.load(path, allow_pickle=False)
+    if not isinstance(loaded, np.lib.npyio.NpzFile):
+        raise ModelFormatError(f"{path}: not an imgep VAE file (a bare .npy array, not an npz archive)")
+    with loaded as npz:
+        names = set(npz.files)
+        if _META_KEY not in names:
+            raise ModelFormatError(f"{path}: not an imgep VAE file (no '{_META_KEY}' entry)")
+        unexpected = sorted(n for n in names if n != _META_KEY and not n.startswith(_WEIGHT_PREFIX))
+        if unexpected:
+            raise ModelFormatError(f"{path}: unexpected entries {unexpected[:5]}")
+        meta = _parse_meta(path, npz[_META_KEY])
+        arrays = {n[len(_WEIGHT_PREFIX) :]: npz[n] for n in sorted(names) if n.startswith(_WEIGHT_PREFIX)}
+    return meta, arrays
+
+
+def _parse_meta(path: Path, entry: np.ndarray) -> dict:
+    if entry.dtype.kind != "U" or entry.shape != ():
+        raise ModelFormatError(f"{path}: 'meta' is not a JSON string (dtype {entry.dtype}, shape {entry.shape})")
+    try:
+        meta = json.loads(str(entry))
+    except json.JSONDecodeError as exc:
+        raise ModelFormatError(f"{path}: 'meta' is not valid JSON ({exc})") from None
+    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
+        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
+        raise ModelFormatError(f"{path}: not an imgep VAE file (format {found!r}, expected {FORMAT_NAME!r})")
+    if meta.get("version") != FORMAT_VERSION:
+        raise ModelFormatError(
+            f"{path}: unsupported {FORMAT_NAME} version {meta.get('version')!r}, expected {FORMAT_VERSION}"
+        )
+    return meta
+
+
+def _model_from(meta: dict, arrays: dict[str, np.ndarray]) -> TrainedVAE:
+    """Rebuild the recorded architecture and load weights that must match it exactly."""
+    try:
+        arch = Architecture.from_dict(meta.get("architecture"))
+        config = VAEConfig.from_dict(meta.get("config"))
+    except ValueError as exc:
+        raise ModelFormatError(str(exc)) from None
+    _check_weights(arch, _meta_network(arch).state_dict(), arrays)
+    if config.network() != arch:
+        raise ModelFormatError(
+            f"config (architecture {config.architecture!r}, latents {config.latents}) "
+            f"does not match the recorded architecture {arch.to_dict()}"
+        )
+    found = _weights_fingerprint(arrays)
+    if found != meta.get("weights_sha256"):
+        raise ModelFormatError(
+            f"weights sha256 {found[:12]}... does not match the recorded {str(meta.get('weights_sha256'))[:12]}..."
+        )
+    net = build_network(arch)
+    with torch.no_grad():
+        for key, tensor in net.state_dict().items():
+            tensor.copy_(torch.from_numpy(arrays[key]))
+    training = meta.get("training")
+    if not isinstance(training, dict):
+        raise ModelFormatError("'training' metadata missing or not an object")
+    return TrainedVAE(net, config, training)
+
+
+def _check_weights(arch: Architecture, expected: dict[str, torch.Tensor], arrays: dict[str, np.ndarray]) -> None:
+    what = f"architecture {arch.name!r} with {arch.latents} latents"
+    missing, extra = sorted(set(expected) - set(arrays)), sorted(set(arrays) - set(expected))
+    if missing or extra:
+        raise ModelFormatError(f"weights do not match {what}: missing {missing[:5]}, unexpected {extra[:5]}")
+    for key, tensor in expected.items():
+        arr = arrays[key]
+        if arr.shape != tuple(tensor.shape):
+            raise ModelFormatError(
+                f"weights do not match {what}: {key} has shape {arr.shape}, expected {tuple(tensor.shape)}"
+            )
+        if arr.dtype != np.float32:
+            raise ModelFormatError(f"weight {key} has dtype {arr.dtype}, expected float32")
+        if not np.isfinite(arr).all():
+            raise ModelFormatError(f"weight {key} contains non-finite values")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# evaluation and benchmarks
+# ----------------------------------------------------------------------------------------------------------
+def evaluate_reconstructions(model: TrainedVAE, images: np.ndarray) -> dict:
+    """Reconstruction quality on uint8 images (N, 64, 64, 3).
+
+    Returns ``bce`` (Bernoulli negative log-likelihood per image, nats, of the decoded posterior mean) and, for the
+    yellow ball and the blue distractor, the mean / median / 95th percentile / max distance in pixels between the
+    colour centroids of original and reconstruction (over images where both show the colour).
+    """
+    images = model._check(images)
+    bce = 0.0
+    for start in range(0, len(images), _ENCODE_BATCH):
+        chunk = images[start : start + _ENCODE_BATCH]
+        logits = torch.from_numpy(model.logits(chunk))
+        target = _to_input(torch.from_numpy(chunk))
+        bce += F.binary_cross_entropy_with_logits(logits, target, reduction="sum").item()
+    recon = model.reconstruct(images)
+    report: dict = {"bce": bce / len(images)}
+    for name, score in (("ball", _yellowness), ("distractor", _blueness)):
+        error = np.linalg.norm(_centroids(score(images)) - _centroids(score(recon)), axis=1)
+        error = error[np.isfinite(error)]
+        report[name] = {
+            "mean_px": float(error.mean()) if error.size else math.nan,
+            "median_px": float(np.median(error)) if error.size else math.nan,
+            "p95_px": float(np.percentile(error, 95)) if error.size else math.nan,
+            "max_px": float(error.max()) if error.size else math.nan,
+            "n": int(error.size),
+        }
+    return report
+
+
+def _yellowness(images: np.ndarray) -> np.ndarray:
+    rgb = images.astype(np.float32)
+    return np.clip(np.minimum(rgb[..., 0], rgb[..., 1]) - rgb[..., 2], 0, None)
+
+
+def _blueness(images: np.ndarray) -> np.ndarray:
+    rgb = images.astype(np.float32)
+    return np.clip(rgb[..., 2] - np.maximum(rgb[..., 0], rgb[..., 1]), 0, None)
+
+
+def _centroids(weights: np.ndarray) -> np.ndarray:
+    """Weighted centroids (row, col) of (N, H, W) non-negative weights, (N, 2); NaN where the weights are ~0."""
+    centres = np.arange(weights.shape[1]) + 0.5
+    total = weights.sum(axis=(1, 2))
+    rows = (weights.sum(axis=2) * centres).sum(axis=1)
+    cols = (weights.sum(axis=1) * centres).sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.stack([rows, cols], axis=1) / total[:, None]
+    out[total < 255.0] = np.nan  # fewer than one full pixel of the colour: hidden (or absent)
+    return out
+
+
+def bench_training(n_images: int = 2048, *, seed: int = 0) -> float:
+    """Training throughput in images/s: one epoch of the default config on uniform renders (rendering excluded)."""
+    images = sample_training_images(n_images, seed=seed)
+    seconds: list[float] = []
+    train_vae(images, VAEConfig(epochs=1), seed=seed, progress=lambda stats: seconds.append(stats["seconds"]))
+    return n_images / seconds[0]
+
+
+def bench_encode(model: TrainedVAE, n_images: int, *, calls: int = 200, seed: int = 0) -> float:
+    """Mean seconds per :meth:`TrainedVAE.encode` call on ``n_images`` uniform renders (after a warm-up)."""
+    images = sample_training_images(n_images, seed=seed)
+    model.encode(images)
+    start = time.perf_counter()
+    for _ in range(calls):
+        model.encode(images)
+    return (time.perf_counter() - start) / calls

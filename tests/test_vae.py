@@ -1,0 +1,311 @@
+"""The goal-space VAE: architecture, loss schedules, training, determinism and the model file."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from imgep import vae
+from imgep.vae import Architecture, ModelFormatError, TrainedVAE, VAEConfig
+
+N_TRAIN = 512
+
+
+@pytest.fixture(scope="module")
+def images() -> np.ndarray:
+    return vae.sample_training_images(N_TRAIN, seed=0)
+
+
+@pytest.fixture(scope="module")
+def epochs_seen() -> list[dict]:
+    return []
+
+
+@pytest.fixture(scope="module")
+def trained(images, epochs_seen) -> TrainedVAE:
+    return vae.train_vae(images, VAEConfig(epochs=6), seed=0, progress=epochs_seen.append)
+
+
+@pytest.fixture(scope="module")
+def saved(trained, tmp_path_factory):
+    path = tmp_path_factory.mktemp("model") / "vae.npz"
+    vae.save_vae(path, trained)
+    return path
+
+
+def untrained(latents: int = 10, seed: int = 0) -> TrainedVAE:
+    config = VAEConfig(latents=latents)
+    return TrainedVAE(vae.build_network(config.network(), torch.Generator().manual_seed(seed)), config, {})
+
+
+def rewrite(src, dst, edit_meta) -> None:
+    """Copy a model file, passing its parsed meta through ``edit_meta``; the weights are kept as they are."""
+    with np.load(src, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    meta = json.loads(str(entries["meta"]))
+    edit_meta(meta)
+    entries["meta"] = np.array(json.dumps(meta))
+    with open(dst, "wb") as f:
+        np.savez(f, **entries)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the network
+# ---------------------------------------------------------------------------------------------------------
+def test_parameter_count_is_the_authors():
+    net = vae.build_network(Architecture(), torch.Generator().manual_seed(0))
+    assert sum(p.numel() for p in net.parameters()) == 438_263
+
+
+def test_output_shapes_and_logits():
+    net = vae.build_network(Architecture(), torch.Generator().manual_seed(0)).eval()
+    x = torch.rand(2, 3, 64, 64, generator=torch.Generator().manual_seed(1))
+    with torch.no_grad():
+        assert net.encoder[:8](x).shape == (2, 32, 4, 4)
+        mu, logvar = net.encode(x)
+        logits = net.decode(mu)
+    assert mu.shape == logvar.shape == (2, 10)
+    assert logits.shape == (2, 3, 64, 64)
+    assert isinstance(net.decoder[-1], nn.ConvTranspose2d)  # no output activation
+    assert (logits < 0).any() and (logits > 0).any()
+
+
+def test_building_does_not_touch_the_global_generator():
+    state = torch.random.get_rng_state()
+    vae.build_network(Architecture(), torch.Generator().manual_seed(0))
+    assert torch.equal(torch.random.get_rng_state(), state)
+
+
+def test_architecture_is_checked():
+    with pytest.raises(ValueError, match="unknown name 'mlp'"):
+        Architecture(name="mlp")
+    with pytest.raises(ValueError, match="image_size 64"):
+        Architecture(image_size=32)
+    with pytest.raises(ValueError, match="latents"):
+        VAEConfig(latents=0)
+    with pytest.raises(ValueError, match="unknown fields"):
+        Architecture.from_dict({"name": "cnn", "depth": 3})
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the loss schedules and the configuration
+# ---------------------------------------------------------------------------------------------------------
+def test_capacity_ramp():
+    assert vae.capacity_target(1, 12.0, 100) == pytest.approx(0.12)
+    assert vae.capacity_target(50, 12.0, 100) == pytest.approx(6.0)
+    assert vae.capacity_target(100, 12.0, 100) == 12.0
+    assert vae.capacity_target(250, 12.0, 100) == 12.0
+    assert vae.capacity_target(7, 0.0, 1) == 0.0
+
+
+def test_kl_anneal():
+    assert vae.anneal_factor(0, 100) == pytest.approx(0.01)
+    assert vae.anneal_factor(1, 100) == pytest.approx(0.02)
+    assert vae.anneal_factor(49, 100) == pytest.approx(0.5)
+    assert vae.anneal_factor(99, 100) == 1.0
+    assert vae.anneal_factor(500, 100) == 1.0
+    assert vae.anneal_factor(1, 1) == 1.0  # the defaults give the plain VAE from the first step
+
+
+def test_kl_divergence():
+    mu = torch.tensor([[0.0, 1.0, 0.0]])
+    logvar = torch.tensor([[0.0, 0.0, np.log(4.0)]])
+    expected = [0.0, 0.5, -0.5 * (1 + np.log(4.0) - 4.0)]
+    assert vae.kl_divergence(mu, logvar)[0].tolist() == pytest.approx(expected)
+
+
+def test_presets():
+    assert vae.preset("vae") == VAEConfig()
+    beta = vae.preset("betavae", epochs=3)
+    assert (beta.beta, beta.epochs) == (10.0, 3) and beta.capacity_max > 0 and beta.capacity_steps > 1
+    with pytest.raises(ValueError, match="unknown VAE preset"):
+        vae.preset("vqvae")
+
+
+def test_config_round_trips_through_json():
+    config = vae.preset("betavae", threads=1)
+    assert VAEConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
+    with pytest.raises(ValueError, match="lr"):
+        VAEConfig(lr=0.0)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# data checks
+# ---------------------------------------------------------------------------------------------------------
+def test_check_image_batch_names_expected_and_found(images):
+    assert vae.check_image_batch(images) is images
+    with pytest.raises(ValueError, match=r"uint8.*\(N, 64, 64, 3\).*float64"):
+        vae.check_image_batch(images.astype(np.float64))
+    with pytest.raises(ValueError, match=r"\(N, 64, 64, 3\).*\(4, 32, 32, 3\)"):
+        vae.check_image_batch(np.zeros((4, 32, 32, 3), np.uint8))
+    with pytest.raises(ValueError, match=r"got shape \(64, 64, 3\)"):
+        vae.check_image_batch(images[0])
+    with pytest.raises(ValueError, match="got list"):
+        vae.check_image_batch([images[0]])
+    with pytest.raises(ValueError, match="dtype float32"):
+        vae.train_vae(images[:4].astype(np.float32), VAEConfig(epochs=1), seed=0)
+
+
+def test_fingerprint_images(images):
+    fp = vae.fingerprint_images(images[:8])
+    assert fp == vae.fingerprint_images(images[:8].copy()) and len(fp) == 64
+    assert fp != vae.fingerprint_images(images[:8].reshape(8, 64, 192, 1))
+    changed = images[:8].copy()
+    changed[3, 10, 10, 0] ^= 1
+    assert fp != vae.fingerprint_images(changed)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# training
+# ---------------------------------------------------------------------------------------------------------
+def test_training_reduces_the_loss_and_reconstructs(trained, images, epochs_seen):
+    history = trained.training["history"]
+    assert [e["epoch"] for e in epochs_seen] == [1, 2, 3, 4, 5, 6] == [e["epoch"] for e in history]
+    assert {"loss", "reconstruction", "kl", "epochs", "seconds"} <= set(epochs_seen[0])
+    assert history[-1]["loss"] < 0.5 * history[0]["loss"]
+    bce = vae.evaluate_reconstructions(trained, images)["bce"]
+    assert bce < 0.7 * history[0]["reconstruction"]
+    assert bce < 0.1 * vae.evaluate_reconstructions(untrained(), images)["bce"]
+
+
+def test_training_metadata(trained, images):
+    meta = trained.training
+    assert meta["n_images"] == N_TRAIN and meta["epochs"] == 6 and meta["seed"] == 0
+    assert meta["images_sha256"] == vae.fingerprint_images(images)
+    assert meta["threads"] >= 1 and meta["torch_version"] == torch.__version__
+    assert meta["steps"] == 6 * N_TRAIN // 128
+    assert len(meta["kl_per_latent"]) == 10
+    assert sum(meta["kl_per_latent"]) == pytest.approx(trained.kl_per_latent(images).sum(), rel=1e-5)
+    description = json.loads(json.dumps(trained.describe(), allow_nan=False))
+    assert description["architecture"] == {"name": "cnn", "image_size": 64, "channels": 3, "latents": 10}
+    assert description["fingerprint"] == trained.fingerprint
+
+
+def test_same_seed_same_weights_and_global_state_restored(images):
+    threads, deterministic = torch.get_num_threads(), torch.are_deterministic_algorithms_enabled()
+    rng_state = torch.random.get_rng_state()
+    config = VAEConfig(epochs=1, batch_size=64)
+    a, b = (vae.train_vae(images[:192], config, seed=3) for _ in range(2))
+    c = vae.train_vae(images[:192], config, seed=4)
+    wa, wb, wc = a.state_arrays(), b.state_arrays(), c.state_arrays()
+    assert all(np.array_equal(wa[k], wb[k]) for k in wa) and a.fingerprint == b.fingerprint
+    assert not np.array_equal(wa["encoder.0.weight"], wc["encoder.0.weight"]) and a.fingerprint != c.fingerprint
+    assert torch.get_num_threads() == threads
+    assert torch.are_deterministic_algorithms_enabled() == deterministic
+    assert torch.equal(torch.random.get_rng_state(), rng_state)
+
+
+def test_bench_training_runs():
+    assert vae.bench_training(128, seed=1) > 0
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the trained model
+# ---------------------------------------------------------------------------------------------------------
+def test_encode_is_batch_consistent(trained, images, monkeypatch):
+    whole = trained.encode(images[:40])
+    assert whole.shape == (40, 10) and whole.dtype == np.float64
+    singles = np.concatenate([trained.encode(images[i : i + 1]) for i in range(40)])
+    np.testing.assert_allclose(singles, whole, atol=1e-5, rtol=0)
+    monkeypatch.setattr(vae, "_ENCODE_BATCH", 16)  # exercise the chunked path on a small input
+    np.testing.assert_allclose(trained.encode(images[:40]), whole, atol=1e-5, rtol=0)
+    assert trained.encode(images[:0]).shape == (0, 10)
+
+
+def test_reconstruct_and_kl_per_latent(trained, images):
+    recon = trained.reconstruct(images[:5])
+    assert recon.shape == (5, 64, 64, 3) and recon.dtype == np.uint8 and recon.flags.c_contiguous
+    kl = trained.kl_per_latent(images[:64])
+    assert kl.shape == (10,) and (kl >= 0).all()
+
+
+def test_encode_rejects_bad_batches(trained, images):
+    with pytest.raises(ValueError, match="uint8"):
+        trained.encode(images[:2].astype(np.float32) / 255)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# the model file
+# ---------------------------------------------------------------------------------------------------------
+def test_save_load_round_trip(trained, saved, images):
+    loaded = vae.load_vae(saved)
+    np.testing.assert_array_equal(loaded.encode(images[:32]), trained.encode(images[:32]))
+    assert loaded.fingerprint == trained.fingerprint
+    assert loaded.describe() == json.loads(json.dumps(trained.describe()))
+    assert loaded.config == trained.config and loaded.architecture == trained.architecture
+    with np.load(saved, allow_pickle=False) as npz:
+        assert "w/encoder.0.weight" in npz.files and npz["w/encoder.0.weight"].dtype == np.float32
+        meta = json.loads(str(npz["meta"]))
+    assert (meta["format"], meta["version"]) == (vae.FORMAT_NAME, vae.FORMAT_VERSION)
+
+
+def assert_refused(path, *fragments) -> None:
+    with pytest.raises(ModelFormatError) as info:
+        vae.load_vae(path)
+    message = str(info.value)
+    assert message.startswith(str(path)) and "\n" not in message
+    for fragment in fragments:
+        assert fragment in message
+
+
+def test_missing_file_is_refused(tmp_path):
+    assert_refused(tmp_path / "absent.npz", "no such model file")
+
+
+def test_truncated_file_is_refused(saved, tmp_path):
+    data = saved.read_bytes()
+    for cut in (len(data) // 2, len(data) - 10, 100):
+        path = tmp_path / f"cut{cut}.npz"
+        path.write_bytes(data[:cut])
+        assert_refused(path, "corrupt")
+
+
+def test_foreign_files_are_refused(tmp_path):
+    npz = tmp_path / "foreign.npz"
+    np.savez(npz, a=np.zeros(3))
+    assert_refused(npz, "no 'meta' entry")
+    other_zip = tmp_path / "other.zip"
+    with zipfile.ZipFile(other_zip, "w") as z:
+        z.writestr("readme.txt", "hello")
+    assert_refused(other_zip, "no 'meta' entry")
+    text = tmp_path / "notes.txt"
+    text.write_text("not a model\n")
+    assert_refused(text, "corrupt")
+    npy = tmp_path / "array.npy"
+    np.save(npy, np.zeros(3))
+    assert_refused(npy, "not an imgep VAE file")
+
+
+def test_wrong_format_or_version_is_refused(saved, tmp_path):
+    path = tmp_path / "edited.npz"
+    rewrite(saved, path, lambda m: m.update(format="other-model"))
+    assert_refused(path, "format 'other-model'")
+    rewrite(saved, path, lambda m: m.update(version=99))
+    assert_refused(path, "version 99")
+
+
+def test_mismatched_architecture_is_refused(saved, tmp_path):
+    path = tmp_path / "edited.npz"
+
+    def to_eight_latents(meta):
+        meta["architecture"]["latents"] = meta["config"]["latents"] = 8
+
+    rewrite(saved, path, to_eight_latents)
+    assert_refused(path, "8 latents", "shape (20, 256), expected (16, 256)")
+    rewrite(saved, path, lambda m: m["architecture"].update(name="robot"))
+    assert_refused(path, "unknown name 'robot'")
+
+
+def test_edited_weights_are_refused(saved, tmp_path):
+    with np.load(saved, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    entries["w/decoder.0.bias"] = entries["w/decoder.0.bias"] + 1
+    path = tmp_path / "edited.npz"
+    np.savez(path, **entries)
+    assert_refused(path, "weights sha256")
+    del entries["w/decoder.0.bias"]
+    np.savez(path, **entries)
+    assert_refused(path, "missing ['decoder.0.bias']")
