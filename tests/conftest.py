@@ -14,3 +14,19 @@ def rng() -> np.random.Generator:
 @pytest.fixture(params=["dmp", "rbf"])
 def env(request) -> Arm2Balls:
     return Arm2Balls(controller=request.param)
+
+
+@pytest.fixture(scope="session")
+def uniform_data() -> dict[str, np.ndarray]:
+    """2048 observations with ball and distractor uniform in [-1, 1]^4, and their positions."""
+    from imgep.datasets import uniform_dataset
+
+    return uniform_dataset(Arm2Balls(), 2048, np.random.default_rng(0))
+
+
+@pytest.fixture(scope="session")
+def small_vae(uniform_data):
+    """A VAE trained briefly on ``uniform_data`` (about 10 s on 2 cores): crude, but its latents carry the scene."""
+    from imgep.vae import preset, train_vae
+
+    return train_vae(uniform_data["images"], preset("vae", epochs=12), seed=0)

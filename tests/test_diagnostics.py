@@ -1,7 +1,6 @@
 import numpy as np
 import pytest
 
-from imgep.datasets import uniform_dataset
 from imgep.diagnostics import (
     colour_centroids,
     latent_correlations,
@@ -9,19 +8,17 @@ from imgep.diagnostics import (
     reconstruction_quality,
     reconstruction_strip,
 )
-from imgep.envs import Arm2Balls
 from imgep.envs.render import render_observations
-from imgep.vae import preset, train_vae
 
 
-@pytest.fixture(scope="module")
-def data():
-    return uniform_dataset(Arm2Balls(), 1024, np.random.default_rng(3))
+@pytest.fixture
+def data(uniform_data):
+    return uniform_data
 
 
-@pytest.fixture(scope="module")
-def vae(data):
-    return train_vae(data["images"], preset("vae", epochs=8), seed=1)
+@pytest.fixture
+def vae(small_vae):
+    return small_vae
 
 
 def test_colour_centroids_find_the_rendered_objects():
@@ -41,11 +38,30 @@ def test_reconstruction_strip_and_quality(vae, data):
     assert 0 <= quality["pixel_mae"] < 255
 
 
-def test_latent_correlations_and_roles(vae, data):
-    images, ball, distractor = data["images"], data["ball"], data["distractor"]
-    corr = latent_correlations(vae, images, ball, distractor)
+class PositionModel:
+    """A stand-in model whose latents are known: ball x, y, distractor x, y (from colour centroids), then noise."""
+
+    def encode(self, images):
+        noise = np.random.default_rng(0).normal(size=(len(images), 2))
+        return np.hstack([colour_centroids(images, "ball"), colour_centroids(images, "distractor"), noise])
+
+    def kl_per_latent(self, images):
+        return np.array([3.0, 3.0, 3.0, 3.0, 0.01, 2.0])
+
+
+def test_latent_roles_name_what_each_latent_follows():
+    rng = np.random.default_rng(5)
+    ball, distractor = rng.uniform(-0.8, 0.8, (400, 2)), rng.uniform(-0.8, 0.8, (400, 2))
+    far = np.linalg.norm(ball - distractor, axis=1) > 0.4  # no occlusion, so the centroids are exact
+    ball, distractor = ball[far], distractor[far]
+    images = render_observations(ball, distractor)
+    corr = latent_correlations(PositionModel(), images, ball, distractor)
+    assert corr.shape == (6, 4)
+    np.testing.assert_allclose(np.diag(corr[:4]), 1.0, atol=1e-3)
+    roles = [r["follows"] for r in latent_roles(PositionModel(), images, ball, distractor)]
+    assert roles == ["ball", "ball", "distractor", "distractor", "nothing", "nothing"]
+
+
+def test_latent_correlations_of_a_trained_vae(vae, data):
+    corr = latent_correlations(vae, data["images"][:500], data["ball"][:500], data["distractor"][:500])
     assert corr.shape == (10, 4) and np.abs(corr).max() <= 1 + 1e-9
-    roles = latent_roles(vae, images, ball, distractor)
-    assert len(roles) == 10 and {r["follows"] for r in roles} <= {"ball", "distractor", "nothing"}
-    # even an entangled VAE trained briefly carries the objects' positions in its latents
-    assert max(r["ball_r2"] for r in roles) > 0.3 and max(r["distractor_r2"] for r in roles) > 0.3

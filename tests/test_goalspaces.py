@@ -4,23 +4,22 @@ import numpy as np
 import pytest
 
 from imgep.algorithms import build_goal_space
-from imgep.datasets import uniform_dataset
 from imgep.envs import Arm2Balls
 from imgep.envs.arm2balls import Outcome
 from imgep.explorer import ExploreConfig, Explorer
 from imgep.goalspaces import EngineeredGoalSpace, LearnedGoalSpace
 from imgep.metrics import coverage
-from imgep.vae import preset, train_vae
+from imgep.vae import preset
 
 
-@pytest.fixture(scope="module")
-def data():
-    return uniform_dataset(Arm2Balls(), 2048, np.random.default_rng(0))
+@pytest.fixture
+def data(uniform_data):
+    return uniform_data
 
 
-@pytest.fixture(scope="module")
-def vae(data):
-    return train_vae(data["images"], preset("vae", epochs=12), seed=0)
+@pytest.fixture
+def vae(small_vae):
+    return small_vae
 
 
 def outcome_of(ball, distractor):

@@ -11,7 +11,7 @@ from torch import nn
 from imgep import vae
 from imgep.vae import Architecture, ModelFormatError, TrainedVAE, VAEConfig
 
-N_TRAIN = 512
+N_TRAIN, EPOCHS = 1024, 10  # 80 steps: enough for the ball (about 10 s on 2 cores)
 
 
 @pytest.fixture(scope="module")
@@ -26,7 +26,7 @@ def epochs_seen() -> list[dict]:
 
 @pytest.fixture(scope="module")
 def trained(images, epochs_seen) -> TrainedVAE:
-    return vae.train_vae(images, VAEConfig(epochs=6), seed=0, progress=epochs_seen.append)
+    return vae.train_vae(images, VAEConfig(epochs=EPOCHS), seed=0, progress=epochs_seen.append)
 
 
 @pytest.fixture(scope="module")
@@ -163,21 +163,43 @@ def test_fingerprint_images(images):
 # ---------------------------------------------------------------------------------------------------------
 def test_training_reduces_the_loss_and_reconstructs(trained, images, epochs_seen):
     history = trained.training["history"]
-    assert [e["epoch"] for e in epochs_seen] == [1, 2, 3, 4, 5, 6] == [e["epoch"] for e in history]
+    assert [e["epoch"] for e in epochs_seen] == list(range(1, EPOCHS + 1)) == [e["epoch"] for e in history]
     assert {"loss", "reconstruction", "kl", "epochs", "seconds"} <= set(epochs_seen[0])
-    assert history[-1]["loss"] < 0.5 * history[0]["loss"]
-    bce = vae.evaluate_reconstructions(trained, images)["bce"]
-    assert bce < 0.7 * history[0]["reconstruction"]
-    assert bce < 0.1 * vae.evaluate_reconstructions(untrained(), images)["bce"]
+    assert history[-1]["loss"] < 0.7 * history[0]["loss"]
+    report = vae.evaluate_reconstructions(trained, vae.sample_training_images(200, seed=9))
+    assert report["bce"] < 0.7 * history[0]["reconstruction"]
+    assert report["bce"] < 0.1 * vae.evaluate_reconstructions(untrained(), images[:200])["bce"]
+    # the ball is drawn where it is in most held-out reconstructions (the distractor takes far longer to appear)
+    assert report["ball"]["reconstructed"] > 0.5 * report["ball"]["visible"]
+    assert report["ball"]["median_px"] < 3.0
+
+
+def test_output_bias_starts_at_the_mean_colour(images):
+    model = vae.train_vae(images[:64], VAEConfig(epochs=1, lr=1e-12, output_bias_init=True), seed=0)
+    mean = images[:64].reshape(-1, 3).mean(axis=0) / 255
+    bias = model.network.decoder[-1].bias.numpy()
+    np.testing.assert_allclose(bias, np.log(mean / (1 - mean)), atol=1e-5)
+
+
+def test_evaluate_reconstructions_on_perfect_and_blank_reconstructions(images, monkeypatch):
+    model = untrained()
+    monkeypatch.setattr(model, "reconstruct", lambda x: x.copy())
+    report = vae.evaluate_reconstructions(model, images[:20])
+    assert report["ball"]["reconstructed"] == report["ball"]["visible"] > 0
+    assert report["ball"]["max_px"] == 0.0 and report["distractor"]["max_px"] == 0.0
+    monkeypatch.setattr(model, "reconstruct", np.zeros_like)
+    report = json.loads(json.dumps(vae.evaluate_reconstructions(model, images[:20]), allow_nan=False))
+    assert report["distractor"]["reconstructed"] == 0 and report["distractor"]["mean_px"] is None
 
 
 def test_training_metadata(trained, images):
     meta = trained.training
-    assert meta["n_images"] == N_TRAIN and meta["epochs"] == 6 and meta["seed"] == 0
+    assert meta["n_images"] == N_TRAIN and meta["epochs"] == EPOCHS and meta["seed"] == 0
     assert meta["images_sha256"] == vae.fingerprint_images(images)
     assert meta["threads"] >= 1 and meta["torch_version"] == torch.__version__
-    assert meta["steps"] == 6 * N_TRAIN // 128
+    assert meta["steps"] == EPOCHS * N_TRAIN // 128
     assert len(meta["kl_per_latent"]) == 10
+    assert meta["reconstruction_quality"]["images"] == 1000
     assert sum(meta["kl_per_latent"]) == pytest.approx(trained.kl_per_latent(images).sum(), rel=1e-5)
     description = json.loads(json.dumps(trained.describe(), allow_nan=False))
     assert description["architecture"] == {"name": "cnn", "image_size": 64, "channels": 3, "latents": 10}

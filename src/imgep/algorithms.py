@@ -18,9 +18,9 @@ class Algorithm:
     beta_vae: bool | None = None  # the model a "vae" algorithm needs: a β-VAE (True) or a plain VAE (False)
 
 
-# Epochs of the Online VAE on its 2000 bootstrap images: 2000/128 = 16 steps an epoch, so that the training
-# takes about as many optimisation steps as the pre-trained VAE while the whole run stays near a minute.
-ONLINE_EPOCHS = 60
+# Epochs of the Online VAE on its 2000 bootstrap images (16 steps of 128 an epoch, 480 steps in all): what keeps a
+# whole 10,000-episode Online run within about a minute on 2 cores; the pre-trained VAE gets 40 epochs of 10,000.
+ONLINE_EPOCHS = 30
 
 ALGORITHMS = {
     a.name: a

@@ -26,9 +26,12 @@ class DatasetFormatError(ValueError):
 
 
 def fingerprint_images(images: np.ndarray) -> str:
-    """Content hash of a uint8 image batch (its shape and bytes)."""
-    digest = hashlib.sha256(repr(images.shape).encode())
-    digest.update(np.ascontiguousarray(images).tobytes())
+    """sha256 hex of a uint8 image batch: its shape as JSON (e.g. ``[N, 64, 64, 3]``), then its C-order bytes.
+    A model records the same hash of the images it was trained on."""
+    if not isinstance(images, np.ndarray) or images.dtype != np.uint8:
+        raise ValueError(f"images: expected a uint8 array, got {getattr(images, 'dtype', type(images).__name__)}")
+    digest = hashlib.sha256(json.dumps(list(images.shape)).encode())
+    digest.update(memoryview(np.ascontiguousarray(images)).cast("B"))
     return digest.hexdigest()
 
 

@@ -57,6 +57,7 @@ __all__ = [
     "build_network",
     "capacity_target",
     "check_image_batch",
+    "default_threads",
     "evaluate_reconstructions",
     "fingerprint_images",
     "kl_divergence",
@@ -73,6 +74,7 @@ ARCHITECTURES = ("cnn",)
 _WEIGHT_PREFIX = "w/"
 _META_KEY = "meta"
 _ENCODE_BATCH = 1024
+_QUALITY_IMAGES = 1000  # training images on which the recorded reconstruction quality is measured
 _HIDDEN, _FEATURES, _MAPS = 256, 32, 4  # MLP width; conv channels; side of the smallest feature map
 
 
@@ -145,7 +147,11 @@ class VAEConfig:
     """Hyper-parameters of one training run (schedules count optimisation steps, 1-based).
 
     ``threads`` is the torch intra-op thread count used for training; ``None`` means all CPUs this process may
-    use.  The value actually used is recorded in the model's metadata.
+    use.  The value actually used is recorded in the model's metadata.  ``output_bias_init`` starts the decoder's
+    output bias at the logit of the training images' mean colour (else PyTorch's default initialisation, as the
+    authors): from the default start the network spends its first steps darkening every pixel, which leaves it on a
+    mean-image plateau (all latents collapsed) for 3 to more than 20 epochs of 10,000 images; from the mean colour
+    it draws the ball within the first epoch.
     """
 
     latents: int = 10
@@ -155,9 +161,10 @@ class VAEConfig:
     anneal_steps: int = 1
     lr: float = 1e-3
     batch_size: int = 128
-    epochs: int = 40
+    epochs: int = 30
     threads: int | None = None
     architecture: str = "cnn"
+    output_bias_init: bool = True
 
     def __post_init__(self) -> None:
         for field in ("latents", "capacity_steps", "anneal_steps", "batch_size", "epochs"):
@@ -170,6 +177,8 @@ class VAEConfig:
                 raise ValueError(f"VAEConfig: {field} must be a finite number >= 0, got {value!r}")
         if not _is_real(self.lr) or self.lr <= 0:
             raise ValueError(f"VAEConfig: lr must be a finite number > 0, got {self.lr!r}")
+        if not isinstance(self.output_bias_init, bool):
+            raise ValueError(f"VAEConfig: output_bias_init must be a bool, got {self.output_bias_init!r}")
         if self.threads is not None and (not _is_int(self.threads) or self.threads < 1):
             raise ValueError(f"VAEConfig: threads must be None or a positive integer, got {self.threads!r}")
         self.network()  # validates the architecture name
@@ -186,13 +195,14 @@ class VAEConfig:
         return _dataclass_from_dict(cls, data, "config")
 
 
-# 'betavae': the modular variant's β-VAE.  β = 10 presses the latents towards independent factors; the capacity
-# ramp lets the KL grow to C_max = 20 nats, a little under what the plain VAE spends on these scenes (~27 nats),
-# enough for 4 position coordinates at sub-pixel resolution (~5 nats each).  The ramp spans 2400 steps, about 30
-# of the 50 epochs on 10,000 images; T_a = 200 steps of KL warm-up avoid posterior collapse at the start.
+# 'betavae': the modular variant's β-VAE.  β = 10 presses the code into few, independent latents; the capacity ramp
+# lets the KL grow to C_max = 20 nats, below the ~30 nats the plain VAE spends on these scenes but enough for the 4
+# position coordinates at sub-pixel precision (~5 nats each).  The ramp spans 2000 steps (~25 of the 40 epochs on
+# 10,000 images, so the last epochs train at full capacity); T_a = 200 steps of KL warm-up soften β = 10 at the
+# very start, when it would otherwise collapse the posterior before the decoder can use the latents.
 PRESETS: dict[str, VAEConfig] = {
     "vae": VAEConfig(),
-    "betavae": VAEConfig(beta=10.0, capacity_max=20.0, capacity_steps=2400, anneal_steps=200, epochs=50),
+    "betavae": VAEConfig(beta=10.0, capacity_max=20.0, capacity_steps=2000, anneal_steps=200, epochs=40),
 }
 
 
@@ -369,7 +379,7 @@ class TrainedVAE:
         """Decoded posterior means, uint8 (N, 64, 64, 3)."""
         arch = self.architecture
         out = self._map(images, self._reconstruct_batch, (arch.image_size, arch.image_size, arch.channels))
-        return out
+        return np.ascontiguousarray(out)
 
     def logits(self, images: np.ndarray) -> np.ndarray:
         """Decoder logits of the posterior means, float32 (N, 3, 64, 64)."""
@@ -403,7 +413,7 @@ class TrainedVAE:
             "version": FORMAT_VERSION,
             "architecture": self.architecture.to_dict(),
             "config": self.config.to_dict(),
-            "training": self.training,
+            "training": json.loads(json.dumps(self.training)),  # a deep copy
             "fingerprint": self.fingerprint,
         }
 
@@ -495,9 +505,12 @@ def train_vae(
     with _training_settings(threads):
         generator = torch.Generator().manual_seed(int(seed))
         net = build_network(arch, generator)
+        if config.output_bias_init:
+            _init_output_bias(net, images)
         history = _fit(net, torch.from_numpy(images), config, generator, progress)
     model = TrainedVAE(net, config, {})
     kl = model.kl_per_latent(images)
+    quality = evaluate_reconstructions(model, images[:: max(1, len(images) // _QUALITY_IMAGES)][:_QUALITY_IMAGES])
     model.training = {
         "seed": int(seed),
         "threads": threads,
@@ -513,9 +526,18 @@ def train_vae(
         "anneal_steps": config.anneal_steps,
         "history": [{k: e[k] for k in ("epoch", "loss", "reconstruction", "kl", "seconds")} for e in history],
         "kl_per_latent": [float(v) for v in kl],
+        "reconstruction_quality": quality,
         "wall_seconds": time.perf_counter() - started,
     }
     return model
+
+
+@torch.no_grad()
+def _init_output_bias(net: ConvVAE, images: np.ndarray) -> None:
+    """Set the last layer's bias to the logit of the mean of each channel of uint8 images (N, H, W, C)."""
+    mean = images.reshape(-1, images.shape[-1]).mean(axis=0, dtype=np.float64) / 255.0
+    mean = np.clip(mean, 1e-4, 1.0 - 1e-4)
+    net.decoder[-1].bias.copy_(torch.from_numpy(np.log(mean) - np.log1p(-mean)))
 
 
 def _fit(
@@ -697,11 +719,12 @@ def _check_weights(arch: Architecture, expected: dict[str, torch.Tensor], arrays
 # evaluation and benchmarks
 # ----------------------------------------------------------------------------------------------------------
 def evaluate_reconstructions(model: TrainedVAE, images: np.ndarray) -> dict:
-    """Reconstruction quality on uint8 images (N, 64, 64, 3).
+    """Reconstruction quality on uint8 images (N, 64, 64, 3); JSON-able.
 
-    Returns ``bce`` (Bernoulli negative log-likelihood per image, nats, of the decoded posterior mean) and, for the
-    yellow ball and the blue distractor, the mean / median / 95th percentile / max distance in pixels between the
-    colour centroids of original and reconstruction (over images where both show the colour).
+    ``bce``: Bernoulli negative log-likelihood per image (nats) of the decoded posterior mean.  For the yellow ball
+    and the blue distractor: ``visible`` (images whose original shows the colour), ``reconstructed`` (of those, how
+    many reconstructions show it too) and the mean / median / 95th percentile / max distance in pixels between the
+    colour centroids of original and reconstruction over those (None when there are none).
     """
     images = model._check(images)
     bce = 0.0
@@ -711,28 +734,37 @@ def evaluate_reconstructions(model: TrainedVAE, images: np.ndarray) -> dict:
         target = _to_input(torch.from_numpy(chunk))
         bce += F.binary_cross_entropy_with_logits(logits, target, reduction="sum").item()
     recon = model.reconstruct(images)
-    report: dict = {"bce": bce / len(images)}
+    report: dict = {"images": len(images), "bce": bce / max(len(images), 1)}
     for name, score in (("ball", _yellowness), ("distractor", _blueness)):
-        error = np.linalg.norm(_centroids(score(images)) - _centroids(score(recon)), axis=1)
+        original, rebuilt = _centroids(score(images)), _centroids(score(recon))
+        visible = np.isfinite(original[:, 0])
+        error = np.linalg.norm(original - rebuilt, axis=1)
         error = error[np.isfinite(error)]
-        report[name] = {
-            "mean_px": float(error.mean()) if error.size else math.nan,
-            "median_px": float(np.median(error)) if error.size else math.nan,
-            "p95_px": float(np.percentile(error, 95)) if error.size else math.nan,
-            "max_px": float(error.max()) if error.size else math.nan,
-            "n": int(error.size),
-        }
+        report[name] = {"visible": int(visible.sum()), "reconstructed": int(error.size), **_distance_stats(error)}
     return report
+
+
+def _distance_stats(error: np.ndarray) -> dict:
+    keys = ("mean_px", "median_px", "p95_px", "max_px")
+    if not error.size:
+        return dict.fromkeys(keys)
+    values = (error.mean(), np.median(error), np.percentile(error, 95), error.max())
+    return {k: float(v) for k, v in zip(keys, values, strict=True)}
 
 
 def _yellowness(images: np.ndarray) -> np.ndarray:
     rgb = images.astype(np.float32)
-    return np.clip(np.minimum(rgb[..., 0], rgb[..., 1]) - rgb[..., 2], 0, None)
+    return _strong(np.minimum(rgb[..., 0], rgb[..., 1]) - rgb[..., 2])
 
 
 def _blueness(images: np.ndarray) -> np.ndarray:
     rgb = images.astype(np.float32)
-    return np.clip(rgb[..., 2] - np.maximum(rgb[..., 0], rgb[..., 1]), 0, None)
+    return _strong(rgb[..., 2] - np.maximum(rgb[..., 0], rgb[..., 1]))
+
+
+def _strong(score: np.ndarray) -> np.ndarray:
+    """Keep colour scores of at least half intensity, so a faint haze over the background cannot move a centroid."""
+    return np.where(score >= 128.0, score, 0.0)
 
 
 def _centroids(weights: np.ndarray) -> np.ndarray:
@@ -743,7 +775,7 @@ def _centroids(weights: np.ndarray) -> np.ndarray:
     cols = (weights.sum(axis=1) * centres).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         out = np.stack([rows, cols], axis=1) / total[:, None]
-    out[total < 255.0] = np.nan  # fewer than one full pixel of the colour: hidden (or absent)
+    out[total < 255.0] = np.nan  # less than one full pixel of the colour: hidden (or absent)
     return out
 
 
