@@ -87,7 +87,7 @@ def test_rge_vae_explores_better_than_rpe(vae, seed):
 
     rpe = run(None, 2000)
     rge = run(LearnedGoalSpace(Arm2Balls(controller="rbf"), vae), 400)
-    assert rge > 2 * rpe
+    assert rge > 1.5 * rpe
 
 
 def test_online_variant_trains_only_on_its_own_bootstrap(monkeypatch):

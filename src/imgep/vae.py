@@ -161,7 +161,7 @@ class VAEConfig:
     anneal_steps: int = 1
     lr: float = 1e-3
     batch_size: int = 128
-    epochs: int = 30
+    epochs: int = 15
     threads: int | None = None
     architecture: str = "cnn"
     output_bias_init: bool = True
