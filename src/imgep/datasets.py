@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import hashlib
 import json
-import zipfile
 from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from imgep.envs.arm2balls import Arm2Balls, Outcome
-from imgep.history import atomic_write
+from imgep.history import atomic_write, read_npz
 
 DATASET_FORMAT = "imgep-dataset/1"
 
@@ -62,13 +61,7 @@ def save_dataset(path: Path, data: dict[str, np.ndarray], *, seed: int, env: Arm
 def load_dataset(path: Path, image_size: int = 64) -> tuple[dict[str, np.ndarray], dict]:
     """Read and check a dataset file; raises DatasetFormatError naming the file and the problem."""
     path = Path(path)
-    if not path.is_file():
-        raise DatasetFormatError(f"{path}: no such dataset file")
-    try:
-        with np.load(path, allow_pickle=False) as archive:
-            arrays = {name: archive[name] for name in archive.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise DatasetFormatError(f"{path}: unreadable or truncated dataset ({exc})") from None
+    arrays = read_npz(path, "dataset", DatasetFormatError)
     if "images" not in arrays:
         raise DatasetFormatError(f"{path}: not an imgep dataset (no 'images' array)")
     images = arrays["images"]

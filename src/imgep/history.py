@@ -133,17 +133,22 @@ def file_sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def load_history(path: Path) -> dict[str, np.ndarray]:
-    """Read and validate a history file; raises RunFormatError naming the file and what is wrong."""
+def read_npz(path: Path, what: str, error: type[ValueError]) -> dict[str, np.ndarray]:
+    """Every array of an npz file, no pickles; a missing or damaged file raises ``error`` naming it and ``what``."""
     path = Path(path)
     if not path.is_file():
-        raise RunFormatError(f"{path}: no such history file")
+        raise error(f"{path}: no such {what} file")
     try:
-        with np.load(path, allow_pickle=False) as data:
-            arrays = {name: data[name] for name in data.files}
+        with np.load(path, allow_pickle=False) as archive:
+            return {name: archive[name] for name in archive.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as exc:
-        raise RunFormatError(f"{path}: unreadable or truncated history ({exc})") from None
-    validate_history(arrays, path)
+        raise error(f"{path}: unreadable or truncated {what} ({exc})") from None
+
+
+def load_history(path: Path) -> dict[str, np.ndarray]:
+    """Read and validate a history file; raises RunFormatError naming the file and what is wrong."""
+    arrays = read_npz(path, "history", RunFormatError)
+    validate_history(arrays, Path(path))
     return arrays
 
 
