@@ -228,9 +228,11 @@ def test_bench_training_runs():
 # the trained model
 # ---------------------------------------------------------------------------------------------------------
 def test_encode_is_batch_consistent(trained, images, monkeypatch):
+    threads = torch.get_num_threads()
     whole = trained.encode(images[:40])
     assert whole.shape == (40, 10) and whole.dtype == np.float64
-    singles = np.concatenate([trained.encode(images[i : i + 1]) for i in range(40)])
+    singles = np.concatenate([trained.encode(images[i : i + 1]) for i in range(40)])  # the one-thread path
+    assert torch.get_num_threads() == threads
     np.testing.assert_allclose(singles, whole, atol=1e-5, rtol=0)
     monkeypatch.setattr(vae, "_ENCODE_BATCH", 16)  # exercise the chunked path on a small input
     np.testing.assert_allclose(trained.encode(images[:40]), whole, atol=1e-5, rtol=0)

@@ -12,9 +12,11 @@ where ``n`` is the 1-based index of the optimisation step.  The defaults (β = 1
 it the plain VAE of the paper's "VAE" condition; the ``betavae`` preset is the modular variant's β-VAE.
 
 Training is deterministic: one ``torch.Generator`` seeded by the seed drives the initialisation, the shuffling and
-the reparameterisation noise, with deterministic algorithms and a recorded thread count.  A trained model is saved
-as one self-describing ``.npz`` (float32 weights under ``w/<state-dict key>`` plus a JSON ``meta`` entry); no
-pickles are written or read.
+the reparameterisation noise, with deterministic algorithms and a recorded thread count.  By default the decoder's
+output bias starts at the logit of the data's mean colour (see ``VAEConfig.output_bias_init``).
+
+A trained model is saved as one self-describing ``.npz`` (float32 weights under ``w/<state-dict key>`` plus a JSON
+``meta`` entry); no pickles are written or read.
 """
 
 from __future__ import annotations
@@ -74,6 +76,7 @@ ARCHITECTURES = ("cnn",)
 _WEIGHT_PREFIX = "w/"
 _META_KEY = "meta"
 _ENCODE_BATCH = 1024
+_SMALL_BATCH = 16  # batches up to this size are encoded on one thread
 _QUALITY_IMAGES = 1000  # training images on which the recorded reconstruction quality is measured
 _HIDDEN, _FEATURES, _MAPS = 256, 32, 4  # MLP width; conv channels; side of the smallest feature map
 
@@ -427,8 +430,11 @@ class TrainedVAE:
     def _map(self, images: np.ndarray, fn: Callable[[torch.Tensor], torch.Tensor], trailing: tuple | int) -> np.ndarray:
         """Apply ``fn`` to batches of ``images`` converted to network input; stack the results into numpy."""
         images = self._check(images)
+        if len(images) <= _SMALL_BATCH:
+            with torch.inference_mode(), _single_thread():
+                return fn(_to_input(torch.from_numpy(images))).numpy()
         with torch.inference_mode():
-            if len(images) <= _ENCODE_BATCH:  # the common tiny-batch case: no preallocation, no copy
+            if len(images) <= _ENCODE_BATCH:  # no preallocation, no copy
                 return fn(_to_input(torch.from_numpy(images))).numpy()
             trailing = (trailing,) if isinstance(trailing, int) else trailing
             out = None
@@ -438,6 +444,25 @@ class TrainedVAE:
                     out = np.empty((len(images), *trailing), dtype=y.dtype)
                 out[start : start + len(y)] = y
             return out
+
+
+@contextlib.contextmanager
+def _single_thread() -> Iterator[None]:
+    """One intra-op thread inside, the previous count after (setting it costs well under a microsecond).
+
+    For a handful of images the OpenMP barriers of a multi-threaded convolution cost more than they save, and
+    they stall for whole scheduler slices when other processes compete for the cores (2 ms instead of 0.5 ms
+    per single-image encode measured on 2 shared cores).
+    """
+    previous = torch.get_num_threads()
+    if previous == 1:
+        yield
+        return
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(previous)
 
 
 def _weights_fingerprint(arrays: dict[str, np.ndarray]) -> str:
