@@ -30,3 +30,13 @@ def small_vae(uniform_data):
     from imgep.vae import preset, train_vae
 
     return train_vae(uniform_data["images"], preset("vae", epochs=12), seed=0)
+
+
+@pytest.fixture
+def data(uniform_data):
+    return uniform_data
+
+
+@pytest.fixture
+def vae(small_vae):
+    return small_vae

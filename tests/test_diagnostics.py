@@ -1,5 +1,4 @@
 import numpy as np
-import pytest
 
 from imgep.diagnostics import (
     colour_centroids,
@@ -9,16 +8,6 @@ from imgep.diagnostics import (
     reconstruction_strip,
 )
 from imgep.envs.render import render_observations
-
-
-@pytest.fixture
-def data(uniform_data):
-    return uniform_data
-
-
-@pytest.fixture
-def vae(small_vae):
-    return small_vae
 
 
 def test_colour_centroids_find_the_rendered_objects():

@@ -12,16 +12,6 @@ from imgep.metrics import coverage
 from imgep.vae import preset
 
 
-@pytest.fixture
-def data(uniform_data):
-    return uniform_data
-
-
-@pytest.fixture
-def vae(small_vae):
-    return small_vae
-
-
 def outcome_of(ball, distractor):
     n = len(ball)
     return Outcome(ball=np.asarray(ball, float), distractor=np.asarray(distractor, float), hand=np.zeros((n, 2)),

@@ -40,6 +40,7 @@ import torch.nn.functional as F
 import torch.utils.deterministic
 from torch import nn
 
+from imgep.datasets import fingerprint_images
 from imgep.envs.render import render_observations
 from imgep.history import atomic_write
 
@@ -329,15 +330,6 @@ def check_image_batch(images: object, expected_size: int = 64, channels: int = 3
     if images.ndim != 4 or images.shape[1:] != (expected_size, expected_size, channels):
         raise ValueError(f"images: expected {expected}, got shape {images.shape}")
     return np.ascontiguousarray(images)
-
-
-def fingerprint_images(images: np.ndarray) -> str:
-    """sha256 hex of a uint8 image array: of its shape as JSON (e.g. ``[N, 64, 64, 3]``) then its C-order bytes."""
-    if not isinstance(images, np.ndarray) or images.dtype != np.uint8:
-        raise ValueError(f"images: expected a uint8 array, got {getattr(images, 'dtype', type(images).__name__)}")
-    digest = hashlib.sha256(json.dumps(list(images.shape)).encode())
-    digest.update(memoryview(np.ascontiguousarray(images)).cast("B"))
-    return digest.hexdigest()
 
 
 def sample_training_images(n_images: int, *, seed: int) -> np.ndarray:
