@@ -1,6 +1,12 @@
-# imgep: the pipeline from simulated rollouts to tables. `make help` lists the targets.
+# imgep: the DAG from simulated rollouts to figures, statistics and the reproduction report. `make help` lists it.
+#
+#   dataset -> VAE and beta-VAE -> campaigns (runs) -> aggregation -> notebooks (figures, statistics) -> report
+#
+# Each step is a file target written atomically, so an interrupted build resumes where it stopped and `make -j2`
+# runs independent steps side by side. PROFILE picks the scale: paper (default), quick, tiny (campaigns/PROFILE/).
 SHELL := /bin/bash
 .DELETE_ON_ERROR:
+.SECONDARY:
 
 PYTHON ?= python3
 VENV := .venv
@@ -8,25 +14,40 @@ PY := $(VENV)/bin/python
 IMGEP := $(VENV)/bin/imgep
 STAMP := $(VENV)/.installed
 
-SEEDS := 0 1 2 3 4
-ALGOS := rpe rge-efr mge-efr rge-vae rge-online rge-betavae mge-betavae
-CONTROLLERS := dmp rbf
-EPISODES := 10000
-RUNS := data/runs/sim
-DATASET := data/datasets/arm2balls_uniform.npz
-RUN_RECORDS := $(foreach c,$(CONTROLLERS),$(foreach a,$(ALGOS),$(foreach s,$(SEEDS),$(RUNS)/$(c)/$(a)/seed$(s)/run.json)))
+PROFILE ?= paper
+PROFILE_FILE := campaigns/$(PROFILE)/profile.mk
+ifeq ($(wildcard $(PROFILE_FILE)),)
+$(error PROFILE=$(PROFILE): no $(PROFILE_FILE); profiles: $(notdir $(wildcard campaigns/*)))
+endif
+include $(PROFILE_FILE)
 
-# the trained model each algorithm explores with (none for the engineered, random and online ones)
-model_for = $(if $(filter rge-vae,$1),data/models/vae.npz,$(if $(filter %betavae,$1),data/models/betavae.npz))
+JOBS ?= 2
+WORKERS ?= 2
+DATA ?= data
+D := $(DATA)/$(PROFILE)
+FIGURES ?= $(if $(filter paper,$(PROFILE)),figures,figures/$(PROFILE))
+REPORT ?= $(if $(filter paper,$(PROFILE)),paper/REPRODUCTION.md,paper/REPRODUCTION-$(PROFILE).md)
+CLAIMS := paper/claims.toml
+PRIMARY := $(firstword $(CAMPAIGNS))
 
-.PHONY: help setup test lint bench coverage-table clean-results
+DATASET := $(D)/datasets/uniform.npz
+MODELS := $(D)/models/vae.npz $(D)/models/betavae.npz
+RESULTS := $(foreach c,$(CAMPAIGNS),$(D)/$(c)/results.json)
+FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
+  $(foreach c,$(CAMPAIGNS),$(FIGURES)/fig5_coverage_$(c).json $(FIGURES)/fig7_sim_scatter_$(c).json) \
+  $(foreach c,$(CAMPAIGNS),$(FIGURES)/stats/welch_$(c).csv)
+# run a notebook headlessly: $(call notebook,NOTEBOOK,EXECUTED-COPY-NAME,EXTRA-PARAMS)
+notebook = $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
+  --out $(FIGURES)/notebooks/$(2).ipynb
+
+.PHONY: help setup figures build-figures test lint bench clean-results
 help:
-	@echo "make setup           create $(VENV) from environment.lock and install imgep into it"
-	@echo "make coverage-table  dataset, VAE and beta-VAE, then seeds 0-4 x every algorithm x {dmp, rbf}: final coverage"
-	@echo "make test            the test suite (what .ci/run runs)"
-	@echo "make bench           speed benchmarks (episodes/s, observations/s, ratios to the authors' code)"
-	@echo "make lint            ruff"
-	@echo "make clean-results   delete generated runs and tables (never robot_logs/)"
+	@echo "make figures [PROFILE=paper|quick|tiny]  everything: dataset, VAEs, campaigns, figures, statistics, report"
+	@echo "make test                                 the test suite (what .ci/run runs)"
+	@echo "make setup                                only create $(VENV) from environment.lock"
+	@echo "make bench                                speed benchmarks (ratios to the authors' code, wall times)"
+	@echo "make lint                                 ruff"
+	@echo "make clean-results [PROFILE=...]          delete that profile's generated data and figures (never robot_logs/)"
 
 setup: $(STAMP)
 $(STAMP): environment.lock pyproject.toml
@@ -34,6 +55,42 @@ $(STAMP): environment.lock pyproject.toml
 	$(PY) -m pip install --quiet -r environment.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@
+
+# the main job: sets up the environment first, then builds with JOBS parallel steps
+figures: $(STAMP)
+	@$(MAKE) --no-print-directory -j$(JOBS) build-figures
+build-figures: $(REPORT)
+	@echo "report: $(REPORT); figures: $(FIGURES)/"
+
+$(DATASET): $(PROFILE_FILE) | $(STAMP)
+	$(IMGEP) dataset --env arm2balls --n $(DATASET_N) --seed 0 --out $@ --overwrite
+
+# one torch thread per training, whatever -j says: the weights depend on the thread count
+$(D)/models/vae.npz: $(DATASET) $(PROFILE_FILE)
+	$(IMGEP) train-vae --data $< --preset vae --epochs $(VAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
+$(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
+	$(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
+
+# a campaign runs only its missing or invalid runs; campaign.json is written once all of them check out
+$(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS)
+	$(IMGEP) campaign $< --root $(@D) --workers $(WORKERS)
+$(D)/%/results.json: $(D)/%/campaign.json
+	$(IMGEP) aggregate $< --out $@
+
+$(FIGURES)/fig1_environment.json: notebooks/01_environment_and_primitives.ipynb | $(STAMP)
+	$(call notebook,$<,01_environment_and_primitives)
+$(FIGURES)/fig2_goal_space.json: notebooks/02_goal_space_learning.ipynb $(MODELS)
+	$(call notebook,$<,02_goal_space_learning)
+$(FIGURES)/fig5_coverage_%.json: notebooks/03_figure5_coverage.ipynb $(D)/%/results.json
+	$(call notebook,$<,03_figure5_coverage-$*,--param campaign=$*)
+$(FIGURES)/fig7_sim_scatter_%.json: notebooks/04_figure7_sim_scatter.ipynb $(D)/%/results.json
+	$(call notebook,$<,04_figure7_sim_scatter-$*,--param campaign=$*)
+$(FIGURES)/stats/welch_%.csv: notebooks/05_statistics.ipynb $(D)/%/results.json $(CLAIMS)
+	$(call notebook,$<,05_statistics-$*,--param campaign=$* --param claims=$(CLAIMS))
+
+$(REPORT): $(CLAIMS) $(FIGS)
+	$(IMGEP) report --claims $(CLAIMS) --results $(D)/$(PRIMARY)/results.json \
+	  --stats $(FIGURES)/stats/welch_$(PRIMARY).csv --figures $(FIGURES) --out $@
 
 test: $(STAMP)
 	$(PY) -m pytest
@@ -45,26 +102,6 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench.py
 
-$(DATASET): $(STAMP)
-	$(IMGEP) dataset --env arm2balls --n 10000 --seed 0 --out $@ --overwrite
-
-data/models/%.npz: $(DATASET)
-	$(IMGEP) train-vae --data $< --preset $* --seed 0 --out $@ --overwrite --no-progress
-
-# One run per folder; a run counts as built once its run.json exists (written last, atomically).
-define RUN_RULE
-$(RUNS)/$(1)/$(2)/seed$(3)/run.json: $(STAMP) $(call model_for,$(2))
-	$(IMGEP) explore --algo $(2) --controller $(1) --episodes $(EPISODES) --seed $(3) --out $$(@D) \
-	  --overwrite --no-progress $(if $(call model_for,$(2)),--vae $(call model_for,$(2)))
-endef
-$(foreach c,$(CONTROLLERS),$(foreach a,$(ALGOS),$(foreach s,$(SEEDS),$(eval $(call RUN_RULE,$(c),$(a),$(s))))))
-
-data/tables/coverage.md: $(RUN_RECORDS)
-	@mkdir -p $(@D)
-	$(PY) benchmarks/coverage_table.py $(RUNS) > $@.part && mv $@.part $@
-
-coverage-table: data/tables/coverage.md
-	@cat $<
-
+# generated results of this profile only; robot_logs/ (raw archived data) is never touched by any target
 clean-results:
-	rm -rf data/runs data/tables data/datasets data/models figures/*
+	rm -rf $(D) $(if $(filter paper,$(PROFILE)),$(FIGURES)/*.png $(FIGURES)/*.pdf $(FIGURES)/*.json $(FIGURES)/stats $(FIGURES)/notebooks,$(FIGURES)) $(REPORT)

@@ -23,8 +23,8 @@ def test_reconstruction_strip_and_quality(vae, data):
     assert strip.shape == (128, 6 * 64, 3) and strip.dtype == np.uint8
     np.testing.assert_array_equal(strip[:64, 64:128], data["images"][1])
     quality = reconstruction_quality(vae, data["images"][:200])
-    assert set(quality) >= {"pixel_mae", "ball_centroid_error_px", "distractor_centroid_error_px"}
-    assert 0 <= quality["pixel_mae"] < 255
+    assert quality["images"] == 200 and quality["bce"] > 0
+    assert quality["ball"]["visible"] >= quality["ball"]["reconstructed"] > 0
 
 
 class PositionModel:

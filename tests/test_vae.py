@@ -9,6 +9,7 @@ import torch
 from torch import nn
 
 from imgep import vae
+from imgep.diagnostics import reconstruction_quality
 from imgep.vae import Architecture, ModelFormatError, TrainedVAE, VAEConfig
 
 N_TRAIN, EPOCHS = 1024, 10  # 80 steps: enough for the ball (about 10 s on 2 cores)
@@ -166,9 +167,9 @@ def test_training_reduces_the_loss_and_reconstructs(trained, images, epochs_seen
     assert [e["epoch"] for e in epochs_seen] == list(range(1, EPOCHS + 1)) == [e["epoch"] for e in history]
     assert {"loss", "reconstruction", "kl", "epochs", "seconds"} <= set(epochs_seen[0])
     assert history[-1]["loss"] < 0.7 * history[0]["loss"]
-    report = vae.evaluate_reconstructions(trained, vae.sample_training_images(200, seed=9))
+    report = reconstruction_quality(trained, vae.sample_training_images(200, seed=9))
     assert report["bce"] < 0.7 * history[0]["reconstruction"]
-    assert report["bce"] < 0.1 * vae.evaluate_reconstructions(untrained(), images[:200])["bce"]
+    assert report["bce"] < 0.1 * reconstruction_quality(untrained(), images[:200])["bce"]
     # the ball is drawn where it is in most held-out reconstructions (the distractor takes far longer to appear)
     assert report["ball"]["reconstructed"] > 0.5 * report["ball"]["visible"]
     assert report["ball"]["median_px"] < 3.0
@@ -181,14 +182,14 @@ def test_output_bias_starts_at_the_mean_colour(images):
     np.testing.assert_allclose(bias, np.log(mean / (1 - mean)), atol=1e-5)
 
 
-def test_evaluate_reconstructions_on_perfect_and_blank_reconstructions(images, monkeypatch):
+def test_reconstruction_quality_on_perfect_and_blank_reconstructions(images, monkeypatch):
     model = untrained()
     monkeypatch.setattr(model, "reconstruct", lambda x: x.copy())
-    report = vae.evaluate_reconstructions(model, images[:20])
+    report = reconstruction_quality(model, images[:20])
     assert report["ball"]["reconstructed"] == report["ball"]["visible"] > 0
     assert report["ball"]["max_px"] == 0.0 and report["distractor"]["max_px"] == 0.0
     monkeypatch.setattr(model, "reconstruct", np.zeros_like)
-    report = json.loads(json.dumps(vae.evaluate_reconstructions(model, images[:20]), allow_nan=False))
+    report = json.loads(json.dumps(reconstruction_quality(model, images[:20]), allow_nan=False))
     assert report["distractor"]["reconstructed"] == 0 and report["distractor"]["mean_px"] is None
 
 

@@ -112,10 +112,34 @@ def build_parser() -> Parser:
     tv.add_argument("--epochs", type=positive_int)
     tv.add_argument("--lr", type=positive_float)
     tv.add_argument("--batch-size", type=positive_int)
+    tv.add_argument("--threads", type=positive_int, help="torch threads (default: all CPUs); weights depend on it")
     tv.add_argument("--seed", type=int_arg, default=0)
     tv.add_argument("--out", type=Path, required=True, help="model file to write")
     tv.add_argument("--overwrite", action="store_true")
     tv.add_argument("--no-progress", action="store_true")
+
+    cp = sub.add_parser("campaign", help="run a campaign spec's missing runs, then write ROOT/campaign.json")
+    cp.add_argument("spec", type=Path, help="campaign spec (TOML)")
+    cp.add_argument("--root", type=Path, help="the campaign's data folder: models and runs (default: data/NAME)")
+    cp.add_argument("--workers", type=positive_int, default=1, help="local worker processes (default: 1)")
+    cp.add_argument("--dask", metavar="ADDRESS", help="send runs to this Dask scheduler instead (tcp://host:port)")
+    cp.add_argument("--dry-run", action="store_true", help="list the runs and their state; run nothing")
+
+    ag = sub.add_parser("aggregate", help="gather a finished campaign's coverage curves into one JSON file")
+    ag.add_argument("manifest", type=Path, help="ROOT/campaign.json written by `imgep campaign`")
+    ag.add_argument("--out", type=Path, required=True, help="results file to write (.json)")
+
+    nb = sub.add_parser("notebook", help="execute a numbered notebook headlessly with parameters")
+    nb.add_argument("notebook", type=Path)
+    nb.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="a parameter (repeatable)")
+    nb.add_argument("--out", type=Path, help="where to write the executed copy (.ipynb)")
+
+    rp = sub.add_parser("report", help="write the reproduction report: each claim of the paper beside this build's")
+    rp.add_argument("--claims", type=Path, default=Path("paper/claims.toml"))
+    rp.add_argument("--results", type=Path, required=True, help="results file from `imgep aggregate`")
+    rp.add_argument("--stats", type=Path, required=True, help="Welch table (CSV) from the statistics notebook")
+    rp.add_argument("--figures", type=Path, required=True, help="the folder holding this build's figures")
+    rp.add_argument("--out", type=Path, required=True, help="report file to write (.md)")
 
     cov = sub.add_parser("coverage", help="print the coverage curve of a run folder")
     cov.add_argument("run", type=Path, help="run folder (holding history.npz)")
@@ -257,6 +281,7 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
     chosen = {
         "beta": args.beta, "latents": args.latents, "capacity_max": args.capacity,
         "capacity_steps": args.capacity_steps, "epochs": args.epochs, "lr": args.lr, "batch_size": args.batch_size,
+        "threads": args.threads,
     }  # fmt: skip
     config = replace(PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None})
     with epoch_bar(config.epochs, enabled=not args.no_progress) as progress:
@@ -305,7 +330,103 @@ def cmd_coverage(args: argparse.Namespace) -> int:
     return 0
 
 
-COMMANDS = {"explore": cmd_explore, "dataset": cmd_dataset, "train-vae": cmd_train_vae, "coverage": cmd_coverage}
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from imgep.campaign import CampaignSpecError, load_spec, plan, resolve
+    from imgep.executors import model_fingerprints, run_campaign, run_state
+
+    try:
+        spec = load_spec(args.spec)
+    except CampaignSpecError as exc:
+        raise UsageError(f"imgep campaign: {exc}") from None
+    root = args.root or Path("data") / spec.name
+    for path in sorted(resolve(root, p) for p in set(spec.models.values())):
+        if not Path(path).is_file():
+            raise UsageError(f"imgep campaign: {args.spec}: [models] {path}: no such model file")
+    try:
+        fingerprints = model_fingerprints(spec, root)
+    except ValueError as exc:
+        raise UsageError(f"imgep campaign: {exc}") from None
+    if args.dry_run:
+        for state in map(run_state, plan(spec, root, fingerprints)):
+            print(f"{state.task.label}\t{state.state}\t{state.reason}")
+        return 0
+    try:
+        run_campaign(spec, root, workers=args.workers, dask=args.dask)
+    except ValueError as exc:  # an unreachable scheduler
+        raise UsageError(f"imgep campaign: {exc}") from None
+    except RuntimeError as exc:
+        print(f"error: imgep campaign: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def cmd_aggregate(args: argparse.Namespace) -> int:
+    from imgep.results import ResultsError, aggregate, write_results
+
+    try:
+        results = aggregate(args.manifest)
+    except ResultsError as exc:
+        raise UsageError(f"imgep aggregate: {exc}") from None
+    write_results(args.out, results)
+    n = sum(len(e["seeds"]) for g in results["groups"].values() for e in g.values())
+    print(f"{results['campaign']}: {n} runs -> {args.out}")
+    return 0
+
+
+def parse_params(items: list[str]) -> dict:
+    """NAME=VALUE strings -> {NAME: int, float or str}."""
+    params = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep or not name.isidentifier():
+            raise UsageError(f"--param {item!r}: expected NAME=VALUE")
+        for convert in (int, float):
+            try:
+                params[name] = convert(text)
+                break
+            except ValueError:
+                continue
+        else:
+            params[name] = text
+    return params
+
+
+def cmd_notebook(args: argparse.Namespace) -> int:
+    from imgep.notebooks import NotebookError, execute_notebook
+
+    params = parse_params(args.param)
+    try:
+        execute_notebook(args.notebook, params, args.out)
+    except NotebookError as exc:
+        print(f"error: imgep notebook: {exc}", file=sys.stderr)
+        return 1
+    print(f"executed {args.notebook}" + (f" -> {args.out}" if args.out else ""))
+    return 0
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    from imgep.report import ClaimsError, build_report, write_report
+    from imgep.results import ResultsError
+
+    try:
+        text = build_report(args.claims, args.results, args.stats, args.figures, args.out)
+    except (ClaimsError, ResultsError) as exc:
+        raise UsageError(f"imgep report: {exc}") from None
+    write_report(args.out, text)
+    print(f"report -> {args.out}")
+    return 0
+
+
+COMMANDS = {
+    "notebook": cmd_notebook,
+    "report": cmd_report,
+    "explore": cmd_explore,
+    "dataset": cmd_dataset,
+    "train-vae": cmd_train_vae,
+    "campaign": cmd_campaign,
+    "aggregate": cmd_aggregate,
+    "coverage": cmd_coverage,
+}
 
 
 def main(argv: list[str] | None = None) -> int:

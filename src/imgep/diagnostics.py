@@ -20,31 +20,60 @@ def reconstruction_strip(model, images: np.ndarray) -> np.ndarray:
 
 
 def colour_centroids(images: np.ndarray, colour: str) -> np.ndarray:
-    """Centroid (col, row) in pixels of the yellow ("ball") or blue ("distractor") pixels of each image; NaN
-    where none. Shape (N, 2)."""
-    img = images.astype(np.int16)
-    r, g, b = img[..., 0], img[..., 1], img[..., 2]
-    mask = (r > 128) & (g > 128) & (b < 100) if colour == "ball" else (b > 128) & (r < 100) & (g < 100)
-    rows, cols = np.indices(images.shape[1:3])
-    count = mask.sum(axis=(1, 2)).astype(np.float64)
+    """Centroid (col, row) in pixels of the yellow ("ball") or blue ("distractor") of each uint8 image (N, H, W, 3).
+
+    Pixels weigh by how strongly they show the colour, and only from half intensity up, so a faint haze over the
+    background cannot move a centroid. NaN where less than one full pixel shows it (hidden or absent). (N, 2).
+    """
+    rgb = images.astype(np.float32)
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    if colour == "ball":
+        score = np.minimum(r, g) - b
+    elif colour == "distractor":
+        score = b - np.maximum(r, g)
+    else:
+        raise ValueError(f"colour must be 'ball' or 'distractor', got {colour!r}")
+    weights = np.where(score >= 128.0, score, 0.0)
+    total = weights.sum(axis=(1, 2))
+    cols = (weights.sum(axis=1) * np.arange(images.shape[2])).sum(axis=1)
+    rows = (weights.sum(axis=2) * np.arange(images.shape[1])).sum(axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
-        cx = (mask * cols).sum(axis=(1, 2)) / count
-        cy = (mask * rows).sum(axis=(1, 2)) / count
-    return np.stack([cx, cy], axis=1)
+        out = np.stack([cols, rows], axis=1) / total[:, None]
+    out[total < 255.0] = np.nan
+    return out
 
 
-def reconstruction_quality(model, images: np.ndarray) -> dict:
-    """Per-image quality: mean absolute pixel error (0-255), and how far the reconstructed ball and distractor
-    sit from the originals' (median centroid distance in pixels, over images where both show the object)."""
+def reconstruction_quality(model, images: np.ndarray, batch: int = 1024) -> dict:
+    """How well ``model`` reconstructs uint8 images (N, 64, 64, 3); JSON-able.
+
+    ``bce``: Bernoulli negative log-likelihood per image (nats) of the decoded posterior mean. For the ball and the
+    distractor: ``visible`` (images whose original shows it), ``reconstructed`` (of those, how many reconstructions
+    show it too) and the mean / median / 95th percentile / max distance in pixels between the centroids of original
+    and reconstruction over those (None when there are none).
+    """
+    bce = 0.0
+    for start in range(0, len(images), batch):
+        chunk = images[start : start + batch]
+        logits = model.logits(chunk).astype(np.float64)  # (B, C, H, W)
+        target = chunk.transpose(0, 3, 1, 2) / 255.0
+        bce += float((np.logaddexp(0.0, logits) - logits * target).sum())
     recon = model.reconstruct(images)
-    report = {"pixel_mae": float(np.abs(recon.astype(np.float64) - images).mean())}
-    for obj in ("ball", "distractor"):
-        a, b = colour_centroids(images, obj), colour_centroids(recon, obj)
-        dist = np.linalg.norm(a - b, axis=1)
-        seen = np.isfinite(dist)
-        report[f"{obj}_centroid_error_px"] = float(np.median(dist[seen])) if seen.any() else float("nan")
-        report[f"{obj}_found_fraction"] = float(np.mean(np.isfinite(b[:, 0])[np.isfinite(a[:, 0])]))
+    report: dict = {"images": len(images), "bce": bce / max(len(images), 1)}
+    for name in ("ball", "distractor"):
+        original, rebuilt = colour_centroids(images, name), colour_centroids(recon, name)
+        visible = np.isfinite(original[:, 0])
+        error = np.linalg.norm(original - rebuilt, axis=1)
+        error = error[np.isfinite(error)]
+        report[name] = {"visible": int(visible.sum()), "reconstructed": int(error.size), **_distance_stats(error)}
     return report
+
+
+def _distance_stats(error: np.ndarray) -> dict:
+    keys = ("mean_px", "median_px", "p95_px", "max_px")
+    if not error.size:
+        return dict.fromkeys(keys)
+    values = (error.mean(), np.median(error), np.percentile(error, 95), error.max())
+    return {k: float(v) for k, v in zip(keys, values, strict=True)}
 
 
 def latent_correlations(model, images: np.ndarray, ball: np.ndarray, distractor: np.ndarray) -> np.ndarray:

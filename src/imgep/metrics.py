@@ -63,3 +63,14 @@ def coverage_record(ball: np.ndarray, grid: int = DEFAULT_GRID, every: int = 100
     """The run record's coverage entry: {"grid", "episodes", "ratio"} as plain JSON lists."""
     marks = checkpoints(len(ball), every)
     return {"grid": grid, "episodes": marks.tolist(), "ratio": coverage_curve(ball, marks, grid).tolist()}
+
+
+def reachable_ratio(reach: float = 1.0, grid: int = DEFAULT_GRID, low: float = -1.0, high: float = 1.0) -> float:
+    """Fraction of the grid's cells that hold at least one point within ``reach`` of the origin.
+
+    A cell [x0, x1] x [y0, y1] touches the disk when its point closest to the origin does; on a 30x30 grid over
+    [-1, 1]^2 this is a little above the disk's area ratio π/4, because the boundary cells count whole.
+    """
+    edges = np.linspace(low, high, grid + 1)
+    nearest = np.where((edges[:-1] <= 0) & (edges[1:] >= 0), 0.0, np.minimum(np.abs(edges[:-1]), np.abs(edges[1:])))
+    return float((nearest[:, None] ** 2 + nearest[None, :] ** 2 <= reach**2).mean())

@@ -50,6 +50,25 @@ def prepare_output(out: Path, overwrite: bool) -> None:
                 stale.unlink()
 
 
+def run_config(
+    explore_config: ExploreConfig,
+    env_config: Arm2BallsConfig,
+    goal_sampler: str,
+    goal_bound: float,
+    train_config=None,
+) -> dict:
+    """The ``config`` entry of a run record, as it reads back from JSON."""
+    config = {
+        **asdict(explore_config),
+        "env": asdict(env_config),
+        "goal_sampler": goal_sampler,
+        "goal_bound": goal_bound,
+    }
+    if train_config is not None:
+        config["vae_training"] = asdict(train_config)
+    return json.loads(json.dumps(config))
+
+
 def run_exploration(
     *,
     algo: str,
@@ -61,11 +80,13 @@ def run_exploration(
     model_path: Path | None = None,
     goal_sampler: str = "normal",
     goal_bound: float = 2.5,
+    train_config=None,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
     """Run one exploration into ``out`` (already prepared) and return its record.
 
-    ``model`` is the trained VAE a "vae" algorithm explores with (loaded from ``model_path`` when not given).
+    ``model`` is the trained VAE a "vae" algorithm explores with (loaded from ``model_path`` when not given);
+    ``train_config`` the VAE settings "rge-online" trains with on its bootstrap (default: the online preset).
     """
     algorithm = get_algorithm(algo)
     env = Arm2Balls(env_config)
@@ -75,7 +96,9 @@ def run_exploration(
         from imgep.vae import load_vae
 
         model = load_vae(model_path)
-    goal_space = build_goal_space(algo, env, model=model, sampler=goal_sampler, bound=goal_bound)
+    goal_space = build_goal_space(
+        algo, env, model=model, train_config=train_config, sampler=goal_sampler, bound=goal_bound
+    )
     explorer = Explorer(env, goal_space, explore_config, seed)
     started = time.perf_counter()
     history = explorer.run(progress)
@@ -98,12 +121,9 @@ def run_exploration(
         "controller": env_config.controller,
         "n_params": env.n_params,
         "seed": seed,
-        "config": {
-            **asdict(explore_config),
-            "env": asdict(env_config),
-            "goal_sampler": goal_sampler,
-            "goal_bound": goal_bound,
-        },  # fmt: skip
+        "config": run_config(
+            explore_config, env_config, goal_sampler, goal_bound, getattr(goal_space, "train_config", None)
+        ),
         "goal_space": goal_space.describe() if goal_space is not None else None,
         "model": model_record,
         "interest": explorer.chooser.interest.tolist() if explorer.chooser is not None else None,

@@ -41,6 +41,7 @@ import torch.utils.deterministic
 from torch import nn
 
 from imgep.datasets import fingerprint_images
+from imgep.diagnostics import reconstruction_quality
 from imgep.envs.render import render_observations
 from imgep.history import atomic_write
 
@@ -61,7 +62,6 @@ __all__ = [
     "capacity_target",
     "check_image_batch",
     "default_threads",
-    "evaluate_reconstructions",
     "fingerprint_images",
     "kl_divergence",
     "load_vae",
@@ -527,7 +527,7 @@ def train_vae(
         history = _fit(net, torch.from_numpy(images), config, generator, progress)
     model = TrainedVAE(net, config, {})
     kl = model.kl_per_latent(images)
-    quality = evaluate_reconstructions(model, images[:: max(1, len(images) // _QUALITY_IMAGES)][:_QUALITY_IMAGES])
+    quality = reconstruction_quality(model, images[:: max(1, len(images) // _QUALITY_IMAGES)][:_QUALITY_IMAGES])
     model.training = {
         "seed": int(seed),
         "threads": threads,
@@ -733,69 +733,8 @@ def _check_weights(arch: Architecture, expected: dict[str, torch.Tensor], arrays
 
 
 # ----------------------------------------------------------------------------------------------------------
-# evaluation and benchmarks
+# benchmarks
 # ----------------------------------------------------------------------------------------------------------
-def evaluate_reconstructions(model: TrainedVAE, images: np.ndarray) -> dict:
-    """Reconstruction quality on uint8 images (N, 64, 64, 3); JSON-able.
-
-    ``bce``: Bernoulli negative log-likelihood per image (nats) of the decoded posterior mean.  For the yellow ball
-    and the blue distractor: ``visible`` (images whose original shows the colour), ``reconstructed`` (of those, how
-    many reconstructions show it too) and the mean / median / 95th percentile / max distance in pixels between the
-    colour centroids of original and reconstruction over those (None when there are none).
-    """
-    images = model._check(images)
-    bce = 0.0
-    for start in range(0, len(images), _ENCODE_BATCH):
-        chunk = images[start : start + _ENCODE_BATCH]
-        logits = torch.from_numpy(model.logits(chunk))
-        target = _to_input(torch.from_numpy(chunk))
-        bce += F.binary_cross_entropy_with_logits(logits, target, reduction="sum").item()
-    recon = model.reconstruct(images)
-    report: dict = {"images": len(images), "bce": bce / max(len(images), 1)}
-    for name, score in (("ball", _yellowness), ("distractor", _blueness)):
-        original, rebuilt = _centroids(score(images)), _centroids(score(recon))
-        visible = np.isfinite(original[:, 0])
-        error = np.linalg.norm(original - rebuilt, axis=1)
-        error = error[np.isfinite(error)]
-        report[name] = {"visible": int(visible.sum()), "reconstructed": int(error.size), **_distance_stats(error)}
-    return report
-
-
-def _distance_stats(error: np.ndarray) -> dict:
-    keys = ("mean_px", "median_px", "p95_px", "max_px")
-    if not error.size:
-        return dict.fromkeys(keys)
-    values = (error.mean(), np.median(error), np.percentile(error, 95), error.max())
-    return {k: float(v) for k, v in zip(keys, values, strict=True)}
-
-
-def _yellowness(images: np.ndarray) -> np.ndarray:
-    rgb = images.astype(np.float32)
-    return _strong(np.minimum(rgb[..., 0], rgb[..., 1]) - rgb[..., 2])
-
-
-def _blueness(images: np.ndarray) -> np.ndarray:
-    rgb = images.astype(np.float32)
-    return _strong(rgb[..., 2] - np.maximum(rgb[..., 0], rgb[..., 1]))
-
-
-def _strong(score: np.ndarray) -> np.ndarray:
-    """Keep colour scores of at least half intensity, so a faint haze over the background cannot move a centroid."""
-    return np.where(score >= 128.0, score, 0.0)
-
-
-def _centroids(weights: np.ndarray) -> np.ndarray:
-    """Weighted centroids (row, col) of (N, H, W) non-negative weights, (N, 2); NaN where the weights are ~0."""
-    centres = np.arange(weights.shape[1]) + 0.5
-    total = weights.sum(axis=(1, 2))
-    rows = (weights.sum(axis=2) * centres).sum(axis=1)
-    cols = (weights.sum(axis=1) * centres).sum(axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.stack([rows, cols], axis=1) / total[:, None]
-    out[total < 255.0] = np.nan  # less than one full pixel of the colour: hidden (or absent)
-    return out
-
-
 def bench_training(n_images: int = 2048, *, seed: int = 0) -> float:
     """Training throughput in images/s: one epoch of the default config on uniform renders (rendering excluded)."""
     images = sample_training_images(n_images, seed=seed)

@@ -1,0 +1,244 @@
+"""Campaign specs: which runs a campaign holds, read from a small TOML file and checked before anything runs.
+
+A spec names the environment, the algorithms, controllers, seeds, the budget and the settings shared by every run,
+with optional per-algorithm settings::
+
+    name = "paper"
+    episodes = 10000
+    seeds = 20                      # seeds 0..19, or a list such as [0, 3, 7]
+    controllers = ["dmp"]
+    algorithms = ["rpe", "rge-efr", "rge-vae", "rge-online"]
+    threads = 1                     # torch threads per run, fixed so every executor computes the same floats
+
+    [models]                        # trained goal-space models, relative to the campaign's data folder
+    vae = "models/vae.npz"
+
+    [settings]                      # ExploreConfig / Arm2BallsConfig fields, goal_sampler, goal_bound
+    noise = 0.05
+
+    [algorithm.rge-online]
+    online_epochs = 30
+
+Each run becomes a :class:`RunTask`, a plain JSON-able description that a local process or a Dask worker executes.
+"""
+
+from __future__ import annotations
+
+import os
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+
+from imgep.algorithms import ALGORITHMS, ONLINE_EPOCHS
+from imgep.envs import ENVIRONMENTS, Arm2BallsConfig
+from imgep.explorer import ExploreConfig
+from imgep.primitives import CONTROLLERS
+
+TOP_KEYS = {"name", "env", "episodes", "seeds", "controllers", "algorithms", "threads", "models", "settings",
+            "algorithm", "description"}  # fmt: skip
+MODEL_KINDS = {"vae": ("rge-vae",), "betavae": ("rge-betavae", "mge-betavae")}
+RUN_SETTINGS = {"goal_sampler", "goal_bound", "online_epochs"}
+ENV_SETTINGS = {f.name for f in fields(Arm2BallsConfig)} - {"controller"}
+EXPLORE_SETTINGS = {f.name for f in fields(ExploreConfig)} - {"episodes"}
+
+
+class CampaignSpecError(ValueError):
+    """A campaign spec that cannot be run as written; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class RunTask:
+    """Everything one run needs, JSON-able so that it travels to any worker."""
+
+    campaign: str
+    algo: str
+    controller: str
+    seed: int
+    out: str  # the run folder
+    env: dict  # Arm2BallsConfig fields
+    explore: dict  # ExploreConfig fields
+    goal_sampler: str = "normal"
+    goal_bound: float = 2.5
+    online_epochs: int | None = None  # rge-online only
+    model_path: str | None = None  # the "vae" algorithms only
+    model_fingerprint: str | None = None
+    threads: int = 1
+
+    @property
+    def label(self) -> str:
+        return f"{self.controller}/{self.algo}/seed{self.seed:02d}"
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    path: Path
+    name: str
+    env: str
+    episodes: int
+    seeds: tuple[int, ...]
+    controllers: tuple[str, ...]
+    algorithms: tuple[str, ...]
+    threads: int
+    models: dict[str, str]
+    settings: dict
+    per_algorithm: dict[str, dict] = field(default_factory=dict)
+    description: str = ""
+
+
+def load_spec(path: Path) -> CampaignSpec:
+    """Read and check a spec; every problem is a CampaignSpecError naming the file and the key."""
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CampaignSpecError(f"{path}: no such campaign spec") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise CampaignSpecError(f"{path}: cannot read it ({exc})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignSpecError(f"{path}: not valid TOML ({exc})") from None
+    return parse_spec(raw, path)
+
+
+def parse_spec(raw: dict, path: Path) -> CampaignSpec:
+    def fail(message: str) -> CampaignSpecError:
+        return CampaignSpecError(f"{path}: {message}")
+
+    unknown = set(raw) - TOP_KEYS
+    if unknown:
+        raise fail(f"unknown key {sorted(unknown)[0]!r}; known keys: {', '.join(sorted(TOP_KEYS))}")
+    for key in ("name", "episodes", "seeds", "algorithms"):
+        if key not in raw:
+            raise fail(f"missing key {key!r}")
+    name = _string(raw["name"], "name", fail)
+    env = _string(raw.get("env", "arm2balls"), "env", fail)
+    if env not in ENVIRONMENTS:
+        raise fail(f"env {env!r} is unknown; known: {', '.join(sorted(ENVIRONMENTS))}")
+    episodes = _positive(raw["episodes"], "episodes", fail)
+    seeds = _seeds(raw["seeds"], fail)
+    controllers = _names(raw.get("controllers", ["dmp"]), "controllers", CONTROLLERS, fail)
+    algorithms = _names(raw["algorithms"], "algorithms", tuple(ALGORITHMS), fail)
+    threads = _positive(raw.get("threads", 1), "threads", fail)
+    models = _models(raw.get("models", {}), algorithms, fail)
+    settings = _settings(raw.get("settings", {}), "[settings]", fail)
+    per_algorithm = raw.get("algorithm", {})
+    if not isinstance(per_algorithm, dict):
+        raise fail("[algorithm] must be a table of per-algorithm tables")
+    for algo, table in per_algorithm.items():
+        if algo not in algorithms:
+            raise fail(f"[algorithm.{algo}]: not one of this campaign's algorithms ({', '.join(algorithms)})")
+        per_algorithm[algo] = _settings(table, f"[algorithm.{algo}]", fail)
+    spec = CampaignSpec(path, name, env, episodes, seeds, controllers, algorithms, threads, models, settings,
+                        per_algorithm, str(raw.get("description", "")))  # fmt: skip
+    for algo in algorithms:  # build every config once now, so a bad value fails before any run starts
+        try:
+            _configs(spec, algo, controllers[0])
+        except (TypeError, ValueError) as exc:
+            raise fail(f"settings for {algo}: {exc}") from None
+    return spec
+
+
+def _string(value: object, key: str, fail) -> str:
+    if not isinstance(value, str) or not value:
+        raise fail(f"{key} must be a non-empty string, got {value!r}")
+    return value
+
+
+def _positive(value: object, key: str, fail) -> int:
+    if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+        raise fail(f"{key} must be a positive integer, got {value!r}")
+    return value
+
+
+def _seeds(value: object, fail) -> tuple[int, ...]:
+    if isinstance(value, int) and not isinstance(value, bool) and value > 0:
+        return tuple(range(value))
+    ok = isinstance(value, list) and value and all(isinstance(s, int) and not isinstance(s, bool) for s in value)
+    if not ok or min(value) < 0 or len(set(value)) != len(value):
+        raise fail(f"seeds must be a count or a list of distinct non-negative integers, got {value!r}")
+    return tuple(value)
+
+
+def _names(value: object, key: str, known: tuple[str, ...], fail) -> tuple[str, ...]:
+    if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
+        raise fail(f"{key} must be a non-empty list of names, got {value!r}")
+    for v in value:
+        if v not in known:
+            raise fail(f"{key}: unknown name {v!r}; known: {', '.join(known)}")
+    if len(set(value)) != len(value):
+        raise fail(f"{key}: a name appears twice in {value!r}")
+    return tuple(value)
+
+
+def _models(value: object, algorithms: tuple[str, ...], fail) -> dict[str, str]:
+    if not isinstance(value, dict):
+        raise fail("[models] must be a table")
+    for kind, path in value.items():
+        if kind not in MODEL_KINDS:
+            raise fail(f"[models]: unknown model {kind!r}; known: {', '.join(MODEL_KINDS)}")
+        _string(path, f"[models] {kind}", fail)
+    for kind, users in MODEL_KINDS.items():
+        needed = [a for a in algorithms if a in users]
+        if needed and kind not in value:
+            raise fail(f'{needed[0]} needs a trained model: add {kind} = "FILE" under [models]')
+    return dict(value)
+
+
+def _settings(value: object, where: str, fail) -> dict:
+    if not isinstance(value, dict):
+        raise fail(f"{where} must be a table")
+    known = ENV_SETTINGS | EXPLORE_SETTINGS | RUN_SETTINGS
+    for key in value:
+        if key not in known:
+            raise fail(f"{where}: unknown key {key!r}; known: {', '.join(sorted(known))}")
+    return dict(value)
+
+
+def _configs(spec: CampaignSpec, algo: str, controller: str) -> tuple[Arm2BallsConfig, ExploreConfig, dict]:
+    """The resolved env and explore configs of one run, and its run-level settings."""
+    merged = {**spec.settings, **spec.per_algorithm.get(algo, {})}
+    algorithm = ALGORITHMS[algo]
+    env = Arm2BallsConfig(controller=controller, **{k: v for k, v in merged.items() if k in ENV_SETTINGS})
+    explore = {k: v for k, v in merged.items() if k in EXPLORE_SETTINGS}
+    if algorithm.goal_space is None:
+        explore["bootstrap"] = spec.episodes
+    else:
+        explore.setdefault("bootstrap", min(algorithm.bootstrap, spec.episodes))
+    run = {k: v for k, v in merged.items() if k in RUN_SETTINGS}
+    if algorithm.goal_space == "online":
+        run.setdefault("online_epochs", ONLINE_EPOCHS)
+    elif "online_epochs" in run:
+        raise ValueError(f"online_epochs applies to rge-online only, not {algo}")
+    return env, ExploreConfig(episodes=spec.episodes, **explore), run
+
+
+def resolve(root: Path, relative: str) -> str:
+    """A [models] path under ``root``, normalised lexically (``root`` itself need not exist yet)."""
+    return os.path.normpath(Path(root) / relative)
+
+
+def model_for(spec: CampaignSpec, algo: str) -> str | None:
+    """The [models] entry algorithm ``algo`` explores with, or None."""
+    for kind, users in MODEL_KINDS.items():
+        if algo in users:
+            return spec.models[kind]
+    return None
+
+
+def plan(spec: CampaignSpec, root: Path, fingerprints: dict[str, str] | None = None) -> list[RunTask]:
+    """Every run of the campaign, in a fixed order (controller, algorithm, seed); runs live under root/runs."""
+    fingerprints = fingerprints or {}
+    tasks = []
+    for controller in spec.controllers:
+        for algo in spec.algorithms:
+            env, explore, run = _configs(spec, algo, controller)
+            model = model_for(spec, algo)
+            model_path = resolve(root, model) if model else None
+            for seed in spec.seeds:
+                out = Path(root) / "runs" / controller / algo / f"seed{seed:02d}"
+                tasks.append(RunTask(spec.name, algo, controller, seed, str(out), asdict(env), asdict(explore),
+                                     model_path=model_path, model_fingerprint=fingerprints.get(model_path),
+                                     threads=spec.threads, **run))  # fmt: skip
+    return tasks

@@ -1,0 +1,251 @@
+"""Running a campaign: which runs are already finished, executing the rest locally or on Dask, the manifest.
+
+A run counts as finished when its record says ``complete``, its history matches the record's checksum and
+length, and the record's algorithm, seed, config and model fingerprint are the ones the spec asks for now.  A run
+that fails any of these is reported and re-run from its seed, so a corrupt run never reaches the statistics, and
+a run made with an older model or other settings is not mistaken for the current one.  Every run fixes its torch
+thread count (the spec's ``threads``), which keeps its floats identical whichever executor computed it.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass
+from multiprocessing import get_context
+from pathlib import Path
+
+from imgep.campaign import CampaignSpec, RunTask, plan, resolve
+from imgep.history import RECORD_FILE, RunFormatError, load_run, write_json
+
+MANIFEST_FILE = "campaign.json"
+MANIFEST_FORMAT = 1
+DASK_CONNECT_TIMEOUT = "10s"
+
+
+@dataclass(frozen=True)
+class RunState:
+    task: RunTask
+    state: str  # "finished", "missing" or "invalid"
+    reason: str = ""
+
+
+def model_fingerprints(spec: CampaignSpec, root: Path) -> dict[str, str]:
+    """Fingerprint of each model file the campaign uses (loading checks it); ValueError names a bad file."""
+    from imgep.vae import ModelFormatError, load_vae
+
+    out = {}
+    for relative in sorted(set(spec.models.values())):
+        path = resolve(root, relative)
+        try:
+            out[path] = load_vae(path).fingerprint
+        except ModelFormatError as exc:
+            raise ValueError(f"{spec.path}: [models] {exc}") from None
+    return out
+
+
+def expected_config(task: RunTask) -> dict:
+    """The ``config`` entry the run record of ``task`` must carry."""
+    from imgep.runner import run_config
+
+    env, explore = _configs(task)
+    return run_config(explore, env, task.goal_sampler, task.goal_bound, _train_config(task))
+
+
+def run_state(task: RunTask) -> RunState:
+    """Whether ``task``'s folder holds the finished run it asks for, and if not, why."""
+    folder = Path(task.out)
+    if not (folder / RECORD_FILE).exists():
+        return RunState(task, "missing")
+    try:
+        record, _ = load_run(folder)
+    except RunFormatError as exc:
+        return RunState(task, "invalid", str(exc))
+    wanted = {"algo": task.algo, "controller": task.controller, "seed": task.seed, "config": expected_config(task)}
+    for key, value in wanted.items():
+        if record.get(key) != value:
+            return RunState(task, "invalid", f"{folder}: {key} differs from the campaign spec")
+    if task.model_fingerprint and (record.get("model") or {}).get("fingerprint") != task.model_fingerprint:
+        return RunState(task, "invalid", f"{folder}: explored with another model than {task.model_path}")
+    return RunState(task, "finished")
+
+
+def execute(task_dict: dict) -> dict:
+    """Run one task (a RunTask as a dict) into its folder, replacing whatever is there; returns a summary.
+
+    A top-level function of plain data, so that process pools and Dask workers can call it.
+    """
+    import torch
+
+    from imgep.runner import prepare_output, run_exploration
+
+    task = RunTask(**task_dict)
+    torch.set_num_threads(task.threads)
+    out = Path(task.out)
+    for stale in out.glob(".*.part"):  # temporaries of a run killed mid-write
+        stale.unlink()
+    prepare_output(out, overwrite=True)
+    env, explore = _configs(task)
+    record = run_exploration(
+        algo=task.algo,
+        env_config=env,
+        explore_config=explore,
+        seed=task.seed,
+        out=out,
+        model_path=Path(task.model_path) if task.model_path else None,
+        goal_sampler=task.goal_sampler,
+        goal_bound=task.goal_bound,
+        train_config=_train_config(task),
+    )
+    return _summary(task, record)
+
+
+def _configs(task: RunTask):
+    from imgep.envs import Arm2BallsConfig
+    from imgep.explorer import ExploreConfig
+
+    return Arm2BallsConfig(**task.env), ExploreConfig(**task.explore)
+
+
+def _train_config(task: RunTask):
+    if task.online_epochs is None:
+        return None
+    from imgep.vae import preset
+
+    return preset("vae", epochs=task.online_epochs, threads=task.threads)
+
+
+def _summary(task: RunTask, record: dict) -> dict:
+    return {
+        "label": task.label,
+        "algo": task.algo,
+        "controller": task.controller,
+        "seed": task.seed,
+        "path": task.out,
+        "history_sha256": record["history_sha256"],
+        "final_coverage": record["coverage"]["ratio"][-1],
+        "model_fingerprint": (record.get("model") or {}).get("fingerprint"),
+        "wall_seconds": record["wall_seconds"],
+    }
+
+
+# ----------------------------------------------------------------------------------------------------------
+# executors: each maps `execute` over task dicts and yields (task dict, summary or exception) as runs finish
+# ----------------------------------------------------------------------------------------------------------
+def run_inline(tasks: list[dict]) -> Iterator[tuple[dict, dict | BaseException]]:
+    for task in tasks:
+        try:
+            yield task, execute(task)
+        except Exception as exc:  # noqa: BLE001 (reported per run; the campaign goes on)
+            yield task, exc
+
+
+def run_processes(tasks: list[dict], workers: int) -> Iterator[tuple[dict, dict | BaseException]]:
+    # spawn, not fork: forking a process that already runs torch's thread pools can deadlock the children
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn")) as pool:
+        pending = {pool.submit(execute, task): task for task in tasks}
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                task = pending.pop(future)
+                exc = future.exception()
+                yield task, exc if exc is not None else future.result()
+
+
+def run_dask(tasks: list[dict], address: str) -> Iterator[tuple[dict, dict | BaseException]]:
+    from distributed import Client, as_completed
+
+    try:
+        client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
+    except (OSError, TimeoutError) as exc:
+        raise ValueError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+    with client:
+        futures = {client.submit(execute, task, pure=False, key=f"imgep-{_key(task)}"): task for task in tasks}
+        for future in as_completed(futures):
+            task = futures[future]
+            exc = future.exception()
+            yield task, exc if exc is not None else future.result()
+
+
+def _key(task: dict) -> str:
+    return f"{task['campaign']}-{task['controller']}-{task['algo']}-{task['seed']}-{time.time_ns()}"
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the campaign
+# ----------------------------------------------------------------------------------------------------------
+def run_campaign(
+    spec: CampaignSpec,
+    root: Path,
+    *,
+    workers: int = 1,
+    dask: str | None = None,
+    log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
+) -> dict:
+    """Run the campaign's missing and invalid runs, then write root/campaign.json listing every run.
+
+    Returns the manifest.  Raises RuntimeError naming the failed runs if any failed (no manifest is written then;
+    the runs that finished stay, and the next call skips them).
+    """
+    started = time.perf_counter()
+    tasks = plan(spec, root, model_fingerprints(spec, root))
+    states = [run_state(task) for task in tasks]
+    todo = [s.task.to_dict() for s in states if s.state != "finished"]
+    for s in states:
+        if s.state == "invalid":
+            log(f"re-running {s.task.label}: {s.reason}")
+    log(f"campaign {spec.name}: {len(tasks)} runs, {len(tasks) - len(todo)} already finished, {len(todo)} to run")
+    if dask:
+        results = run_dask(todo, dask)
+    elif workers > 1 and len(todo) > 1:
+        results = run_processes(todo, workers)
+    else:
+        results = run_inline(todo)
+    failures = _collect(results, len(todo), started, log)
+    if failures:
+        raise RuntimeError(f"campaign {spec.name}: {len(failures)} run(s) failed: " + "; ".join(failures))
+    manifest = _manifest(spec, root, tasks, executed=len(todo), seconds=time.perf_counter() - started)
+    write_json(Path(root) / MANIFEST_FILE, manifest)
+    log(f"campaign {spec.name}: done in {manifest['wall_seconds']:.1f} s -> {Path(root) / MANIFEST_FILE}")
+    return manifest
+
+
+def _collect(results, total: int, started: float, log) -> list[str]:
+    failures = []
+    for done, (task, result) in enumerate(results, 1):
+        label = RunTask(**task).label
+        elapsed = time.perf_counter() - started
+        if isinstance(result, BaseException):
+            failures.append(f"{label}: {type(result).__name__}: {result}")
+            log(f"[{done}/{total}] FAILED {label}: {result} ({elapsed:.0f} s)")
+        else:
+            log(f"[{done}/{total}] {label}: coverage {result['final_coverage']:.4f} "
+                f"in {result['wall_seconds']:.1f} s ({elapsed:.0f} s elapsed)")  # fmt: skip
+    return failures
+
+
+def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask], *, executed: int, seconds: float) -> dict:
+    from imgep.provenance import environment
+
+    runs = []
+    for task in tasks:
+        record, _ = load_run(Path(task.out))  # checked again: the manifest lists only runs that verify now
+        runs.append({**_summary(task, record), "path": str(Path(task.out).relative_to(root))})
+    return {
+        "format": MANIFEST_FORMAT,
+        "name": spec.name,
+        "spec": str(spec.path),
+        "description": spec.description,
+        "episodes": spec.episodes,
+        "seeds": list(spec.seeds),
+        "controllers": list(spec.controllers),
+        "algorithms": list(spec.algorithms),
+        "models": {kind: path for kind, path in spec.models.items()},
+        "tasks": [asdict(t) for t in tasks],
+        "runs": runs,
+        "executed": executed,
+        "wall_seconds": seconds,
+        "provenance": environment(),
+    }

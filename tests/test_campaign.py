@@ -1,0 +1,88 @@
+"""Campaign specs: parsing, every refusal naming the file and key, and the plan of runs."""
+
+from pathlib import Path
+
+import pytest
+
+from imgep.campaign import CampaignSpecError, load_spec, plan
+
+BASE = """
+name = "c"
+episodes = 500
+seeds = 2
+controllers = ["dmp", "rbf"]
+algorithms = ["rpe", "rge-efr", "rge-online"]
+"""
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "spec.toml"
+    path.write_text(text)
+    return path
+
+
+def test_a_spec_plans_every_run_with_its_settings(tmp_path):
+    spec = load_spec(write(tmp_path, BASE + "[settings]\nnoise = 0.1\n[algorithm.rge-online]\nbootstrap = 300\n"))
+    tasks = plan(spec, tmp_path / "root")
+    assert [t.label for t in tasks[:3]] == ["dmp/rpe/seed00", "dmp/rpe/seed01", "dmp/rge-efr/seed00"]
+    assert len(tasks) == 2 * 3 * 2
+    by = {t.label: t for t in tasks}
+    assert by["rbf/rge-online/seed01"].explore["bootstrap"] == 300
+    assert by["rbf/rge-online/seed01"].online_epochs == 30  # the package default, stated in the task
+    assert by["dmp/rge-efr/seed00"].explore["bootstrap"] == 100  # the family's bootstrap
+    assert by["dmp/rpe/seed00"].explore["bootstrap"] == 500  # RPE: every episode is random
+    assert all(t.explore["noise"] == 0.1 and t.explore["episodes"] == 500 for t in tasks)
+    assert by["rbf/rpe/seed01"].env["controller"] == "rbf"
+    assert by["dmp/rpe/seed01"].out == str(tmp_path / "root" / "runs" / "dmp" / "rpe" / "seed01")
+
+
+def test_seed_lists_and_model_paths(tmp_path):
+    text = BASE.replace("seeds = 2", "seeds = [3, 7]").replace('"rge-online"]', '"rge-vae"]')
+    spec = load_spec(write(tmp_path, text + '[models]\nvae = "../models/v.npz"\n'))
+    tasks = plan(spec, tmp_path / "root")
+    assert sorted({t.seed for t in tasks}) == [3, 7]
+    vae_tasks = [t for t in tasks if t.algo == "rge-vae"]
+    assert {t.model_path for t in vae_tasks} == {str(tmp_path / "models" / "v.npz")}
+    assert all(t.model_path is None for t in tasks if t.algo != "rge-vae")
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (BASE + "colour = 3\n", "unknown key 'colour'"),
+        (BASE.replace('"rpe", ', '"rpe", "rge-magic", '), "algorithms: unknown name 'rge-magic'"),
+        (BASE.replace('"dmp", ', '"dmp", "pid", '), "controllers: unknown name 'pid'"),
+        (BASE.replace("episodes = 500", "episodes = 0"), "episodes must be a positive integer"),
+        (BASE.replace("seeds = 2", "seeds = [1, 1]"), "seeds must be a count or a list of distinct"),
+        (BASE.replace('name = "c"\n', ""), "missing key 'name'"),
+        (BASE + "[settings]\nsigma = 0.1\n", "[settings]: unknown key 'sigma'"),
+        (BASE + "[settings]\nnoise = -1.0\n", "settings for rpe: invalid noise"),
+        (BASE + "[algorithm.mge-efr]\nbootstrap = 3\n", "[algorithm.mge-efr]: not one of this campaign's"),
+        (BASE + "[algorithm.rge-efr]\nonline_epochs = 3\n", "online_epochs applies to rge-online only"),
+        (BASE + "[algorithm.rge-online]\nbootstrap = 900\n", "settings for rge-online: invalid bootstrap"),
+        (BASE.replace('"rge-online"]', '"rge-vae"]'), "rge-vae needs a trained model: add vae"),
+        (BASE + '[models]\nvea = "x.npz"\n', "[models]: unknown model 'vea'"),
+        (BASE + "episodes = [", "not valid TOML"),
+    ],
+)
+def test_bad_specs_are_refused_naming_file_and_key(tmp_path, text, message):
+    path = write(tmp_path, text)
+    with pytest.raises(CampaignSpecError) as err:
+        load_spec(path)
+    assert message in str(err.value) and str(path) in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_missing_spec(tmp_path):
+    with pytest.raises(CampaignSpecError, match="no such campaign spec"):
+        load_spec(tmp_path / "nope.toml")
+
+
+def test_shipped_campaign_specs_parse():
+    specs = sorted(Path(__file__).parents[1].glob("campaigns/*/*.toml"))
+    assert {p.parent.name for p in specs} >= {"paper", "quick", "tiny"}
+    for path in specs:
+        spec = load_spec(path)
+        assert {"rpe", "rge-efr", "rge-vae", "rge-online"} <= set(spec.algorithms)
+    paper = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim.toml")
+    assert paper.seeds == tuple(range(20)) and paper.episodes == 10_000 and paper.controllers == ("dmp",)

@@ -1,0 +1,136 @@
+"""Running campaigns: skip finished runs, re-run corrupt or stale ones, same results on every executor."""
+
+import json
+from pathlib import Path
+
+import pytest
+
+from imgep import executors
+from imgep.campaign import load_spec, plan
+from imgep.executors import MANIFEST_FILE, run_campaign, run_state
+
+SPEC = """
+name = "t"
+episodes = 300
+seeds = 2
+controllers = ["dmp"]
+algorithms = ["rpe", "rge-efr", "mge-efr", "rge-online"]
+[algorithm.rge-online]
+bootstrap = 100
+online_epochs = 1
+"""
+
+
+@pytest.fixture
+def spec(tmp_path):
+    path = tmp_path / "t.toml"
+    path.write_text(SPEC)
+    return load_spec(path)
+
+
+def shas(manifest: dict) -> dict[str, str]:
+    return {f"{r['algo']}/{r['seed']}": r["history_sha256"] for r in manifest["runs"]}
+
+
+def quiet(_line: str) -> None:
+    pass
+
+
+@pytest.fixture
+def finished(spec, tmp_path):
+    """The campaign run once, inline, under tmp_path/inline."""
+    return run_campaign(spec, tmp_path / "inline", log=quiet)
+
+
+def test_a_campaign_runs_everything_then_skips_what_is_finished(spec, tmp_path, finished):
+    root = tmp_path / "inline"
+    assert finished["executed"] == 8 and len(finished["runs"]) == 8
+    on_disk = json.loads((root / MANIFEST_FILE).read_text())
+    assert on_disk["runs"] == finished["runs"] and on_disk["provenance"]["git"]["commit"]
+    lines = []
+    again = run_campaign(spec, root, log=lines.append)
+    assert again["executed"] == 0 and shas(again) == shas(finished)
+    assert "8 already finished, 0 to run" in lines[0]
+
+
+def test_a_corrupt_run_is_reported_and_rerun_to_the_same_result(spec, tmp_path, finished):
+    root = tmp_path / "inline"
+    history = root / "runs/dmp/rge-efr/seed01/history.npz"
+    history.write_bytes(history.read_bytes()[:1000])
+    (root / "runs/dmp/rpe/seed00/run.json").unlink()  # an interrupted run: no record
+    (root / "runs/dmp/rpe/seed00/.history.npz.x.part").write_bytes(b"half")
+    states = {s.task.label: s for s in map(run_state, plan(spec, root))}
+    assert states["dmp/rge-efr/seed01"].state == "invalid" and "history.npz" in states["dmp/rge-efr/seed01"].reason
+    assert states["dmp/rpe/seed00"].state == "missing"
+    lines = []
+    again = run_campaign(spec, root, log=lines.append)
+    assert again["executed"] == 2 and shas(again) == shas(finished)
+    assert any(line.startswith("re-running dmp/rge-efr/seed01") for line in lines)
+    assert not list((root / "runs/dmp/rpe/seed00").glob(".*.part"))
+
+
+def test_runs_made_with_other_settings_are_not_mistaken_for_current_ones(spec, tmp_path, finished):
+    path = tmp_path / "t.toml"
+    path.write_text(SPEC + "[settings]\nnoise = 0.1\n")
+    changed = load_spec(path)
+    states = [run_state(t) for t in plan(changed, tmp_path / "inline")]
+    assert {s.state for s in states if s.task.algo != "rpe"} == {"invalid"}
+    assert all("config differs" in s.reason for s in states if s.task.algo != "rpe")
+
+
+def test_a_failed_run_fails_the_campaign_without_a_manifest(spec, tmp_path, monkeypatch):
+    real = executors.execute
+
+    def flaky(task):
+        if task["algo"] == "mge-efr" and task["seed"] == 1:
+            raise RuntimeError("motor stopped answering")
+        return real(task)
+
+    monkeypatch.setattr(executors, "execute", flaky)
+    root = tmp_path / "failing"
+    with pytest.raises(RuntimeError, match=r"1 run\(s\) failed: dmp/mge-efr/seed01: RuntimeError: motor stopped"):
+        run_campaign(spec, root, log=quiet)
+    assert not (root / MANIFEST_FILE).exists()
+    assert (root / "runs/dmp/mge-efr/seed00/run.json").exists()
+
+
+def test_local_processes_give_the_same_results(spec, tmp_path, finished):
+    pooled = run_campaign(spec, tmp_path / "pool", workers=2, log=quiet)
+    assert shas(pooled) == shas(finished)
+
+
+def test_dask_on_a_local_cluster_gives_the_same_results(spec, tmp_path, finished):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:  # fmt: skip
+        on_dask = run_campaign(spec, tmp_path / "dask", dask=cluster.scheduler_address, log=quiet)
+    assert shas(on_dask) == shas(finished)
+
+
+def test_an_unreachable_scheduler_is_a_clear_error(spec, tmp_path, monkeypatch):
+    monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", "1s")
+    with pytest.raises(ValueError, match="--dask tcp://127.0.0.1:9: cannot reach the scheduler"):
+        run_campaign(spec, tmp_path / "x", dask="tcp://127.0.0.1:9", log=quiet)
+
+
+def test_model_files_are_checked_before_anything_runs(tmp_path):
+    path = tmp_path / "v.toml"
+    text = SPEC.split("[algorithm")[0].replace('"rge-online"]', '"rge-vae"]')
+    path.write_text(text + '[models]\nvae = "vae.npz"\n')
+    (tmp_path / "root").mkdir()
+    (tmp_path / "root" / "vae.npz").write_bytes(b"not a model")
+    with pytest.raises(ValueError, match=r"\[models\] .*vae.npz"):
+        run_campaign(load_spec(path), tmp_path / "root", log=quiet)
+    assert not (tmp_path / "root" / "runs").exists()
+
+
+def test_campaign_cli(spec, tmp_path, capsys):
+    from imgep.cli import main
+
+    assert main(["campaign", str(tmp_path / "t.toml"), "--root", str(tmp_path / "cli")]) == 0
+    assert main(["campaign", str(tmp_path / "t.toml"), "--root", str(tmp_path / "cli"), "--dry-run"]) == 0
+    assert capsys.readouterr().out.count("\tfinished") == 8
+    assert main(["campaign", str(tmp_path / "missing.toml")]) == 2
+    assert "no such campaign spec" in capsys.readouterr().err
+    assert main(["aggregate", str(tmp_path / "cli" / MANIFEST_FILE), "--out", str(tmp_path / "r.json")]) == 0
+    assert json.loads(Path(tmp_path / "r.json").read_text())["groups"]["dmp"]["rpe"]["seeds"] == [0, 1]
