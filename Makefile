@@ -40,7 +40,7 @@ FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
 notebook = $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
   --out $(FIGURES)/notebooks/$(2).ipynb
 
-.PHONY: help setup figures build-figures test lint bench clean-results
+.PHONY: FORCE help setup figures build-figures test lint bench clean-results
 help:
 	@echo "make figures [PROFILE=paper|quick|tiny]  everything: dataset, VAEs, campaigns, figures, statistics, report"
 	@echo "make test                                 the test suite (what .ci/run runs)"
@@ -71,9 +71,11 @@ $(D)/models/vae.npz: $(DATASET) $(PROFILE_FILE)
 $(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
 	$(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
 
-# a campaign runs only its missing or invalid runs; campaign.json is written once all of them check out
-$(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS)
+# A campaign checks every run on each build (FORCE) and re-runs the missing, corrupt or stale ones; campaign.json
+# is rewritten only when what it lists changes, so a re-run that restores identical data rebuilds nothing after it.
+$(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS) FORCE
 	$(IMGEP) campaign $< --root $(@D) --workers $(WORKERS)
+FORCE:
 $(D)/%/results.json: $(D)/%/campaign.json
 	$(IMGEP) aggregate $< --out $@
 
@@ -100,7 +102,8 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests benchmarks
 
 bench: $(STAMP)
-	$(PY) benchmarks/bench.py
+	$(PY) benchmarks/bench.py $(wildcard $(DATA)/paper/models/vae.npz)
+	$(PY) benchmarks/pipeline.py
 
 # generated results of this profile only; robot_logs/ (raw archived data) is never touched by any target
 clean-results:

@@ -90,17 +90,32 @@ def latent_roles(
 ) -> list[dict]:
     """For each latent: its KL, its correlations, and what it follows ("ball", "distractor" or "nothing").
 
-    A latent follows an object when its KL is at least ``min_kl`` nats and the object's coordinates explain
-    more of it (summed squared correlation) than the other object's; otherwise it follows nothing.
+    ``ball_r2`` / ``distractor_r2`` are the shares of the latent's variance that a cubic polynomial of the object's
+    (x, y) explains: a latent may code a position non-linearly, which a linear correlation misses. A latent follows
+    an object when its KL is at least ``min_kl`` nats and that object explains at least 0.1 of it, more than the
+    other object does; otherwise it follows nothing.
     """
     kl = np.asarray(model.kl_per_latent(images))
+    codes = model.encode(images)
     corr = latent_correlations(model, images, ball, distractor)
+    ball_r2, distractor_r2 = _explained(codes, ball), _explained(codes, distractor)
     roles = []
     for j in range(len(kl)):
-        ball_r2, distractor_r2 = float((corr[j, :2] ** 2).sum()), float((corr[j, 2:] ** 2).sum())
         follows = "nothing"
-        if kl[j] >= min_kl and max(ball_r2, distractor_r2) >= 0.1:
-            follows = "ball" if ball_r2 > distractor_r2 else "distractor"
-        roles.append({"latent": j, "kl": float(kl[j]), "correlation": dict(zip(FACTORS, corr[j].tolist(), strict=True)),
-                      "ball_r2": ball_r2, "distractor_r2": distractor_r2, "follows": follows})  # fmt: skip
+        if kl[j] >= min_kl and max(ball_r2[j], distractor_r2[j]) >= 0.1:
+            follows = "ball" if ball_r2[j] > distractor_r2[j] else "distractor"
+        roles.append({
+            "latent": j, "kl": float(kl[j]), "correlation": dict(zip(FACTORS, corr[j].tolist(), strict=True)),
+            "ball_r2": float(ball_r2[j]), "distractor_r2": float(distractor_r2[j]), "follows": follows,
+        })  # fmt: skip
     return roles
+
+
+def _explained(codes: np.ndarray, xy: np.ndarray, degree: int = 3) -> np.ndarray:
+    """R² of a least-squares cubic polynomial of positions xy (N, 2) for each column of codes (N, L): (L,)."""
+    x, y = xy[:, 0], xy[:, 1]
+    features = np.stack([x**i * y**j for i in range(degree + 1) for j in range(degree + 1 - i)], axis=1)
+    coef, *_ = np.linalg.lstsq(features, codes, rcond=None)
+    residual = ((codes - features @ coef) ** 2).sum(axis=0)
+    total = ((codes - codes.mean(axis=0)) ** 2).sum(axis=0)
+    return 1.0 - residual / np.where(total > 0, total, 1.0)

@@ -9,6 +9,7 @@ thread count (the spec's ``threads``), which keeps its floats identical whicheve
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -21,6 +22,7 @@ from imgep.campaign import CampaignSpec, RunTask, plan, resolve
 from imgep.history import RECORD_FILE, RunFormatError, load_run, write_json
 
 MANIFEST_FILE = "campaign.json"
+LAST_RUN_FILE = "campaign-last-run.json"  # how many runs the latest call that ran any executed, and its wall time
 MANIFEST_FORMAT = 1
 DASK_CONNECT_TIMEOUT = "10s"
 
@@ -206,10 +208,24 @@ def run_campaign(
     failures = _collect(results, len(todo), started, log)
     if failures:
         raise RuntimeError(f"campaign {spec.name}: {len(failures)} run(s) failed: " + "; ".join(failures))
-    manifest = _manifest(spec, root, tasks, executed=len(todo), seconds=time.perf_counter() - started)
-    write_json(Path(root) / MANIFEST_FILE, manifest)
-    log(f"campaign {spec.name}: done in {manifest['wall_seconds']:.1f} s -> {Path(root) / MANIFEST_FILE}")
-    return manifest
+    manifest = json.loads(json.dumps(_manifest(spec, root, tasks)))  # as it reads back: tuples become lists
+    path = Path(root) / MANIFEST_FILE
+    unchanged = path.exists() and _read_json(path) == manifest
+    if not unchanged:  # an unchanged manifest keeps its date, so make rebuilds nothing downstream of it
+        write_json(path, manifest)
+    seconds = time.perf_counter() - started
+    if todo:
+        record = {"executed": len(todo), "runs": len(tasks), "workers": workers, "dask": dask, "wall_seconds": seconds}
+        write_json(Path(root) / LAST_RUN_FILE, record)
+    log(f"campaign {spec.name}: done in {seconds:.1f} s -> {path}{' (unchanged)' if unchanged else ''}")
+    return {**manifest, "executed": len(todo), "wall_seconds": seconds}
+
+
+def _read_json(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
 
 
 def _collect(results, total: int, started: float, log) -> list[str]:
@@ -226,13 +242,15 @@ def _collect(results, total: int, started: float, log) -> list[str]:
     return failures
 
 
-def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask], *, executed: int, seconds: float) -> dict:
+def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask]) -> dict:
+    """What the campaign holds now; the same runs give the same manifest (no timings: see LAST_RUN_FILE)."""
     from imgep.provenance import environment
 
     runs = []
     for task in tasks:
         record, _ = load_run(Path(task.out))  # checked again: the manifest lists only runs that verify now
-        runs.append({**_summary(task, record), "path": str(Path(task.out).relative_to(root))})
+        summary = {k: v for k, v in _summary(task, record).items() if k != "wall_seconds"}
+        runs.append({**summary, "path": str(Path(task.out).relative_to(root))})
     return {
         "format": MANIFEST_FORMAT,
         "name": spec.name,
@@ -245,7 +263,5 @@ def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask], *, executed:
         "models": {kind: path for kind, path in spec.models.items()},
         "tasks": [asdict(t) for t in tasks],
         "runs": runs,
-        "executed": executed,
-        "wall_seconds": seconds,
-        "provenance": environment(),
+        "provenance": {k: v for k, v in environment().items() if k in ("versions", "git", "platform")},
     }

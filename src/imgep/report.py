@@ -7,6 +7,8 @@ A claim names a test that decides its verdict from this build's data:
 - ``reachable``: the largest reachable ratio of the coverage grid is about the paper's value, and no run exceeds it;
 - ``slope_change``: after the bootstrap of algorithm a ends, its coverage grows faster than before, and faster than
   the reference b (random exploration) over the same episodes;
+- ``latent_roles``: the model's informative latents split between the ball and the distractor, each object having
+  latents of its own (read from the goal-space figure's sidecar, where notebook 02 records each latent's role);
 - ``robot``: a claim about the robot experiment, decided once results from robot logs exist.
 
 Verdicts are ``reproduced``, ``not reproduced`` or ``pending`` (no data for it in this build).
@@ -14,6 +16,7 @@ Verdicts are ``reproduced``, ``not reproduced`` or ``pending`` (no data for it i
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import tomllib
@@ -29,6 +32,7 @@ TESTS = {
     "similar": {"a", "b", "alpha"},
     "reachable": {"value", "tolerance"},
     "slope_change": {"a", "b", "window"},
+    "latent_roles": {"model", "figure"},
     "robot": set(),
 }
 CLAIM_KEYS = {"id", "text", "section", "paper", "test", "evidence"}
@@ -73,11 +77,15 @@ def load_claims(path: Path) -> dict:
     return {"report": raw.get("report", {}), "pairs": [tuple(p) for p in pairs], "claims": raw.get("claim", [])}
 
 
-def evaluate(claim: dict, results: dict | None, welch: dict[tuple[str, str], dict], controller: str) -> dict:
-    """{"ours": text, "verdict": ...} for one claim, from the aggregated results and the Welch rows."""
+def evaluate(
+    claim: dict, results: dict | None, welch: dict[tuple[str, str], dict], controller: str, figures: Path | None = None
+) -> dict:
+    """{"ours": text, "verdict": ...} for one claim, from the aggregated results, the Welch rows and the figures."""
     test = claim["test"]
     if test == "robot" or results is None:
         return {"ours": "no results in this build", "verdict": "pending"}
+    if test == "latent_roles":
+        return _latent_roles(claim, figures)
     if test in ("greater", "similar"):
         row = welch.get((claim["a"], claim["b"]))
         if row is None:
@@ -119,6 +127,18 @@ def _slope_change(claim: dict, results: dict, controller: str) -> dict:
     return {"ours": ours, "verdict": _verdict(after > before and after > reference)}
 
 
+def _latent_roles(claim: dict, figures: Path | None) -> dict:
+    sidecar = Path(figures or ".") / f"{claim['figure']}.json"
+    try:
+        roles = json.loads(sidecar.read_text())["roles"][claim["model"]]
+    except (OSError, ValueError, KeyError):
+        return {"ours": f"no latent roles of {claim['model']} in {sidecar}", "verdict": "pending"}
+    counts = {obj: sum(r["follows"] == obj for r in roles) for obj in ("ball", "distractor", "nothing")}
+    ours = (f"{counts['ball']} latents follow the ball, {counts['distractor']} the distractor, "
+            f"{counts['nothing']} nothing (of {len(roles)})")  # fmt: skip
+    return {"ours": ours, "verdict": _verdict(counts["ball"] > 0 and counts["distractor"] > 0)}
+
+
 def _verdict(ok: bool) -> str:
     return "reproduced" if ok else "not reproduced"
 
@@ -147,7 +167,7 @@ def build_report(claims_path: Path, results_path: Path, stats_path: Path, figure
     rows = []
     for claim in claims["claims"]:
         evidence = [_evidence(name, Path(figures), claims_path) for name in claim.get("evidence", [])]
-        rows.append({**claim, **evaluate(claim, results, welch, controller), "evidence": evidence})
+        rows.append({**claim, **evaluate(claim, results, welch, controller, Path(figures)), "evidence": evidence})
     return "\n".join([
         f"# Reproduction report: campaign `{results['campaign']}`",
         "",

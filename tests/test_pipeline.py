@@ -1,0 +1,92 @@
+"""`make figures` on the tiny profile: the whole DAG from an empty data folder to the report, as CI runs it.
+
+Slow-ish (about a minute on 2 cores): it trains two small VAEs, runs a 21-run campaign and executes every notebook.
+"""
+
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from imgep.results import load_results
+from imgep.stats import pairwise_tests, read_table
+
+ROOT = Path(__file__).parents[1]
+
+
+def make(tmp: Path, *extra: str) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
+    args = ["make", "--no-print-directory", "figures", "PROFILE=tiny", f"DATA={tmp}/data", f"FIGURES={tmp}/figures",
+            f"REPORT={tmp}/paper/REPRODUCTION-tiny.md", *extra]  # fmt: skip
+    return subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=900)
+
+
+def outputs(tmp: Path) -> dict[Path, int]:
+    """Every figure, table and report file with its modification time."""
+    files = [*(tmp / "figures").rglob("*.*"), tmp / "paper" / "REPRODUCTION-tiny.md"]
+    return {p: p.stat().st_mtime_ns for p in files if "notebooks" not in p.parts}
+
+
+@pytest.fixture(scope="module")
+def build(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("pipeline")
+    done = make(tmp)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return tmp
+
+
+def test_every_figure_table_and_the_report_are_built(build):
+    figures = build / "figures"
+    for stem in ("fig1_environment", "fig2_goal_space", "fig5_coverage_sim", "fig7_sim_scatter_sim"):
+        for ext in ("png", "pdf", "json"):
+            assert (figures / f"{stem}.{ext}").stat().st_size > 0, f"{stem}.{ext}"
+    assert (figures / "stats" / "welch_sim.md").exists()
+    assert sorted(p.name for p in (figures / "notebooks").iterdir())[0].startswith("01_")
+    report = (build / "paper" / "REPRODUCTION-tiny.md").read_text()
+    assert "## Claims" in report and "**pending**" in report and "fig5_coverage_sim.png" in report
+
+
+def test_sidecars_and_tables_match_the_data(build):
+    results = load_results(build / "data" / "tiny" / "sim" / "results.json")
+    group = results["groups"]["dmp"]
+    sidecar = json.loads((build / "figures" / "fig5_coverage_sim.json").read_text())
+    for algo, entry in group.items():
+        np.testing.assert_allclose(sidecar["data"]["bands"][algo]["mean"], np.mean(entry["coverage"], axis=0))
+    assert {r["path"] for r in sidecar["runs"]} == {p for e in group.values() for p in e["runs"]}
+    scatter = json.loads((build / "figures" / "fig7_sim_scatter_sim.json").read_text())
+    assert all(scatter["data"][a]["n"] == 600 for a in group)
+    rows = read_table(build / "figures" / "stats" / "welch_sim.csv")
+    final = {a: np.asarray(e["final"]) for a, e in group.items()}
+    expected = pairwise_tests(final, [(r["a"], r["b"]) for r in rows])
+    for row, want in zip(rows, expected, strict=True):
+        assert row["p"] == pytest.approx(want["p"], nan_ok=True) and row["mean_a"] == pytest.approx(want["mean_a"])
+
+
+def test_a_second_build_redoes_nothing_and_a_corrupt_run_is_rerun_to_the_same_data(build):
+    before = outputs(build)
+    history = build / "data" / "tiny" / "sim" / "runs" / "dmp" / "rge-efr" / "seed01" / "history.npz"
+    history.write_bytes(history.read_bytes()[:2000])
+    again = make(build)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "re-running dmp/rge-efr/seed01" in again.stderr
+    assert "(unchanged)" in again.stderr
+    assert outputs(build) == before  # the restored run is bit-identical, so nothing downstream was rebuilt
+
+
+def test_a_failing_step_fails_make_and_writes_no_figure_from_it(build, tmp_path):
+    bad = tmp_path / "claims.toml"
+    bad.write_text((ROOT / "paper" / "claims.toml").read_text() + "\n[extra]\n")
+    (build / "figures" / "stats" / "welch_sim.csv").unlink()
+    failed = make(build, f"CLAIMS={bad}")
+    assert failed.returncode != 0
+    assert "05_statistics.ipynb: a cell failed" in failed.stderr and "unknown table 'extra'" in failed.stderr
+    assert not (build / "figures" / "stats" / "welch_sim.csv").exists()
+
+
+def test_an_unknown_profile_is_refused():
+    env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
+    done = subprocess.run(["make", "figures", "PROFILE=huge"], cwd=ROOT, env=env, capture_output=True, text=True)
+    assert done.returncode != 0 and "PROFILE=huge: no campaigns/huge/profile.mk" in done.stderr

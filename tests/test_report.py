@@ -1,0 +1,132 @@
+"""The reproduction report: claims checked, verdicts decided from the data, links to the evidence."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from imgep.metrics import reachable_ratio
+from imgep.report import ClaimsError, build_report, evaluate, load_claims
+from imgep.results import write_results
+from imgep.stats import pairwise_tests, write_tables
+
+ROOT = Path(__file__).parents[1]
+EPISODES = list(range(100, 4001, 100))
+
+
+def results_with(finals: dict[str, list[float]], online_curve=None) -> dict:
+    """Synthetic aggregated results: linear coverage curves ending at the given finals."""
+    groups = {}
+    for algo, values in finals.items():
+        coverage = [list(np.linspace(0, f, len(EPISODES))) for f in values]
+        if algo == "rge-online" and online_curve is not None:
+            coverage = [list(online_curve) for _ in values]
+        settings = {"n_params": 56, "bootstrap": 2000 if algo == "rge-online" else 100, "noise": 0.05,
+                    "goal_space": None, "model_fingerprint": None, "vae_training": None}  # fmt: skip
+        groups[algo] = {"settings": settings, "seeds": list(range(len(values))), "coverage": coverage,
+                        "final": [c[-1] for c in coverage], "runs": [f"runs/{algo}/{i}" for i in range(len(values))],
+                        "history_sha256": ["0" * 64] * len(values)}  # fmt: skip
+    return {"format": 1, "campaign": "sim", "manifest": "m.json", "manifest_sha256": "a" * 64, "root": ".",
+            "grid": 30, "episodes": EPISODES, "controllers": ["dmp"], "algorithms": list(finals),
+            "groups": {"dmp": groups}}  # fmt: skip
+
+
+def welch_rows(results: dict, pairs) -> dict:
+    final = {a: np.array(e["final"]) for a, e in results["groups"]["dmp"].items()}
+    rows = pairwise_tests(final, pairs, n_boot=500)
+    return {(r["a"], r["b"]): r for r in rows}
+
+
+def test_the_shipped_claims_file_is_valid():
+    claims = load_claims(ROOT / "paper" / "claims.toml")
+    assert ("rge-vae", "rge-efr") in claims["pairs"] and len(claims["claims"]) >= 6
+    assert {c["test"] for c in claims["claims"]} >= {"greater", "similar", "reachable", "slope_change", "robot"}
+
+
+def test_verdicts_follow_the_data():
+    rng = np.random.default_rng(0)
+    efr = 0.60 + 0.01 * rng.standard_normal(8)
+    rpe = 0.50 + 0.01 * rng.standard_normal(8)
+    finals = {"rpe": list(rpe), "rge-efr": list(efr), "rge-vae": list(efr[::-1] + 0.001)}
+    results = results_with(finals)
+    welch = welch_rows(results, [("rge-efr", "rpe"), ("rpe", "rge-efr"), ("rge-vae", "rge-efr")])
+    greater = {"test": "greater", "a": "rge-efr", "b": "rpe", "alpha": 0.01}
+    assert evaluate(greater, results, welch, "dmp")["verdict"] == "reproduced"
+    reverse = {**greater, "a": "rpe", "b": "rge-efr"}
+    assert evaluate(reverse, results, welch, "dmp")["verdict"] == "not reproduced"
+    similar = {"test": "similar", "a": "rge-vae", "b": "rge-efr", "alpha": 0.01}
+    verdict = evaluate(similar, results, welch, "dmp")
+    assert verdict["verdict"] == "reproduced" and "p = " in verdict["ours"]
+    assert evaluate({**similar, "a": "rge-efr", "b": "rpe"}, results, welch, "dmp")["verdict"] == "not reproduced"
+    assert evaluate({**similar, "b": "mge-efr"}, results, welch, "dmp")["verdict"] == "pending"
+    assert evaluate({"test": "robot"}, results, welch, "dmp")["verdict"] == "pending"
+
+
+def test_reachable_and_slope_change():
+    results = results_with({"rpe": [0.5, 0.5], "rge-online": [0.6, 0.6]},
+                           online_curve=np.interp(EPISODES, [0, 2000, 4000], [0, 0.2, 0.6]))  # fmt: skip
+    reach = evaluate({"test": "reachable", "value": 0.785, "tolerance": 0.06}, results, {}, "dmp")
+    assert reach["verdict"] == "reproduced" and f"{reachable_ratio():.3f}" in reach["ours"]
+    assert evaluate({"test": "reachable", "value": 0.5, "tolerance": 0.06}, results, {}, "dmp")["verdict"] == (
+        "not reproduced"
+    )
+    slope = {"test": "slope_change", "a": "rge-online", "b": "rpe", "window": 1000}
+    assert evaluate(slope, results, {}, "dmp")["verdict"] == "reproduced"  # 0.1 -> 0.2 per 1000, RPE 0.128
+    flat = results_with({"rpe": [0.5], "rge-online": [0.3]}, online_curve=np.linspace(0, 0.3, len(EPISODES)))
+    assert evaluate(slope, flat, {}, "dmp")["verdict"] == "not reproduced"
+    assert evaluate({**slope, "window": 3000}, results, {}, "dmp")["verdict"] == "pending"
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "bigger"\n', "unknown test 'bigger'"),
+        ('[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "greater"\na = "rpe"\n', "missing key 'alpha'"),
+        ('[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "robot"\ncolour = 1\n', "unknown key 'colour'"),
+        (
+            '[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "greater"\na = "rpe"\nb = "rge-vae"\nalpha = 0.01\n',
+            "pair ['rpe', 'rge-vae'] is not under [statistics] pairs",
+        ),  # fmt: skip
+        ("[[claim]\n", "cannot read it"),
+    ],
+)
+def test_bad_claims_files(tmp_path, text, message):
+    path = tmp_path / "claims.toml"
+    path.write_text(text)
+    with pytest.raises(ClaimsError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        load_claims(path)
+
+
+def test_build_report_links_the_evidence_and_refuses_missing_figures(tmp_path):
+    finals = {"rpe": [0.5, 0.51, 0.49], "rge-efr": [0.6, 0.62, 0.61], "rge-vae": [0.6, 0.59, 0.63],
+              "rge-online": [0.55, 0.56, 0.57], "mge-efr": [0.7, 0.72, 0.71]}  # fmt: skip
+    results = results_with(finals)
+    write_results(tmp_path / "data" / "results.json", results)
+    claims = load_claims(ROOT / "paper" / "claims.toml")
+    pairs = [p for p in claims["pairs"] if p[0] in finals and p[1] in finals]
+    rows = pairwise_tests({a: np.array(v) for a, v in finals.items()}, pairs, n_boot=500)
+    figures = tmp_path / "figures"
+    write_tables(rows, figures / "stats" / "welch_sim.csv", figures / "stats" / "welch_sim.md")
+    args = (ROOT / "paper" / "claims.toml", tmp_path / "data" / "results.json", figures / "stats" / "welch_sim.csv",
+            figures, tmp_path / "paper" / "REPRODUCTION.md")  # fmt: skip
+    with pytest.raises(ClaimsError, match="evidence 'fig5_coverage_sim': no such figure"):
+        build_report(*args)
+    (figures / "fig5_coverage_sim.png").write_bytes(b"png")
+    text = build_report(*args)
+    assert "[fig5_coverage_sim.png](../figures/fig5_coverage_sim.png)" in text
+    assert text.count("**reproduced**") >= 3 and "**pending**" in text
+    assert "| dmp | rge-online | 56 | 2000 |" in text
+
+
+def test_latent_roles_are_read_from_the_goal_space_sidecar(tmp_path):
+    roles = {"betavae": [{"follows": "ball"}, {"follows": "ball"}, {"follows": "nothing"}],
+             "vae": [{"follows": "ball"}, {"follows": "distractor"}]}  # fmt: skip
+    (tmp_path / "fig2_goal_space.json").write_text(json.dumps({"roles": roles}))
+    claim = {"test": "latent_roles", "model": "betavae", "figure": "fig2_goal_space"}
+    results = results_with({"rpe": [0.5, 0.5]})
+    verdict = evaluate(claim, results, {}, "dmp", tmp_path)
+    assert verdict == {"ours": "2 latents follow the ball, 0 the distractor, 1 nothing (of 3)",
+                       "verdict": "not reproduced"}  # fmt: skip
+    assert evaluate({**claim, "model": "vae"}, results, {}, "dmp", tmp_path)["verdict"] == "reproduced"
+    assert evaluate({**claim, "model": "other"}, results, {}, "dmp", tmp_path)["verdict"] == "pending"
