@@ -113,10 +113,12 @@ def test_build_report_links_the_evidence_and_refuses_missing_figures(tmp_path):
     with pytest.raises(ClaimsError, match="evidence 'fig5_coverage_sim': no such figure"):
         build_report(*args)
     (figures / "fig5_coverage_sim.png").write_bytes(b"png")
+    (figures / "fig2_goal_space.png").write_bytes(b"png")
     text = build_report(*args)
     assert "[fig5_coverage_sim.png](../figures/fig5_coverage_sim.png)" in text
     assert text.count("**reproduced**") >= 3 and "**pending**" in text
     assert "| dmp | rge-online | 56 | 2000 |" in text
+    assert "no latent roles of betavae" in text  # the goal-space sidecar is missing: that claim stays pending
 
 
 def test_latent_roles_are_read_from_the_goal_space_sidecar(tmp_path):
