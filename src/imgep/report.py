@@ -181,6 +181,10 @@ def build_report(claims_path: Path, results_path: Path, stats_path: Path, figure
         "",
         format_markdown(table),
         "",
+        "## Goal-space models of this build",
+        "",
+        _models_table(results, Path(figures)),
+        "",
         "## What this build used where the paper and the authors' code differ",
         "",
         _settings_table(results),
@@ -212,6 +216,31 @@ def _evidence(name: str, figures: Path, claims_path: Path) -> Path:
         if (figures / f"{name}{suffix}").is_file():
             return figures / f"{name}{suffix}"
     raise ClaimsError(f"{claims_path}: evidence {name!r}: no such figure or table in {figures}")
+
+
+def _models_table(results: dict, figures: Path) -> str:
+    """How well each goal-space model redraws the ball and the distractor, and what its latents follow."""
+    lines = ["| model | trained on | ball redrawn | distractor redrawn | latents: ball / distractor / nothing |",
+             "|---|---|---|---|---|"]  # fmt: skip
+    sidecar = figures / "fig2_goal_space.json"
+    if sidecar.is_file():
+        goal = json.loads(sidecar.read_text())
+        for name, quality in goal["reconstruction_quality"].items():
+            roles = [r["follows"] for r in goal["roles"][name]]
+            counts = " / ".join(str(roles.count(k)) for k in ("ball", "distractor", "nothing"))
+            redrawn = [f"{quality[o]['reconstructed']}/{quality[o]['visible']}" for o in ("ball", "distractor")]
+            lines.append(f"| {name} | uniform dataset, {goal['models'][name]['training']['n_images']} images "
+                         f"(held-out scores) | {redrawn[0]} | {redrawn[1]} | {counts} |")  # fmt: skip
+    for controller, group in results["groups"].items():
+        for algo, entry in group.items():
+            models = entry.get("online_models")
+            if models:
+                ball = np.mean([m["ball_reconstructed"] for m in models])
+                distractor = np.mean([m["distractor_reconstructed"] for m in models])
+                scored = f"each run's bootstrap, {models[0]['images']} images scored"
+                lines.append(f"| {algo} ({controller}), {len(models)} runs | {scored} | {ball:.0%} (mean) | "
+                             f"{distractor:.0%} (mean) | |")  # fmt: skip
+    return "\n".join(lines)
 
 
 def _sampling(space: dict | None) -> str:

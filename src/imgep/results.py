@@ -60,6 +60,8 @@ def aggregate(manifest_path: Path) -> dict:
         entry["history_sha256"].append(record["history_sha256"])
         entry["coverage"].append(cov["ratio"])
         entry["final"].append(cov["ratio"][-1])
+        if record["config"].get("vae_training"):  # Online: how well each run's own VAE redraws each object
+            entry.setdefault("online_models", []).append(_model_quality(record))
     return {
         "format": RESULTS_FORMAT,
         "campaign": manifest["name"],
@@ -87,6 +89,18 @@ def _new_entry(record: dict) -> dict:
         "vae_training": config.get("vae_training"),
     }
     return {"settings": settings, "seeds": [], "runs": [], "history_sha256": [], "coverage": [], "final": []}
+
+
+def _model_quality(record: dict) -> dict:
+    """Fingerprint and reconstruction quality (on its training images) of the VAE a run trained for itself."""
+    model = record["goal_space"]["model"]
+    quality = model["training"]["reconstruction_quality"]
+    return {
+        "fingerprint": model["fingerprint"],
+        "images": quality["images"],
+        **{f"{obj}_reconstructed": quality[obj]["reconstructed"] / max(quality[obj]["visible"], 1)
+           for obj in ("ball", "distractor")},
+    }  # fmt: skip
 
 
 def write_results(path: Path, results: dict) -> None:
