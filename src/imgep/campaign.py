@@ -32,6 +32,7 @@ from pathlib import Path
 from imgep.algorithms import ALGORITHMS, ONLINE_EPOCHS
 from imgep.envs import ENVIRONMENTS, Arm2BallsConfig
 from imgep.explorer import ExploreConfig
+from imgep.history import read_document
 from imgep.primitives import CONTROLLERS
 
 TOP_KEYS = {"name", "env", "episodes", "seeds", "controllers", "algorithms", "threads", "models", "settings",
@@ -91,14 +92,7 @@ class CampaignSpec:
 def load_spec(path: Path) -> CampaignSpec:
     """Read and check a spec; every problem is a CampaignSpecError naming the file and the key."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise CampaignSpecError(f"{path}: no such campaign spec") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CampaignSpecError(f"{path}: cannot read it ({exc})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignSpecError(f"{path}: not valid TOML ({exc})") from None
+    raw = read_document(path, tomllib.loads, CampaignSpecError, "no such campaign spec", "not valid TOML or unreadable")
     return parse_spec(raw, path)
 
 

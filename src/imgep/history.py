@@ -145,6 +145,17 @@ def read_npz(path: Path, what: str, error: type[ValueError]) -> dict[str, np.nda
         raise error(f"{path}: unreadable or truncated {what} ({exc})") from None
 
 
+def read_document(path: Path, parse, error: type[ValueError], missing: str, unreadable: str):
+    """``parse`` of the text of ``path`` (JSON, TOML); a missing or unparsable file raises ``error`` naming it."""
+    path = Path(path)
+    try:
+        return parse(path.read_text())
+    except FileNotFoundError:
+        raise error(f"{path}: {missing}") from None
+    except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSON and TOML decode errors are ValueErrors
+        raise error(f"{path}: {unreadable} ({exc})") from None
+
+
 def load_history(path: Path) -> dict[str, np.ndarray]:
     """Read and validate a history file; raises RunFormatError naming the file and what is wrong."""
     arrays = read_npz(path, "history", RunFormatError)

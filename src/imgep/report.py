@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imgep.history import atomic_write
+from imgep.history import atomic_write, read_document
 from imgep.metrics import reachable_ratio
 
 TESTS = {
@@ -45,12 +45,7 @@ class ClaimsError(ValueError):
 def load_claims(path: Path) -> dict:
     """Read and check the claims file: {"report": {...}, "statistics": {"pairs": [...]}, "claim": [...]}."""
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ClaimsError(f"{path}: no such claims file") from None
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ClaimsError(f"{path}: cannot read it ({exc})") from None
+    raw = read_document(path, tomllib.loads, ClaimsError, "no such claims file", "cannot read it")
     unknown = set(raw) - {"report", "statistics", "claim"}
     if unknown:
         raise ClaimsError(f"{path}: unknown table {sorted(unknown)[0]!r}")

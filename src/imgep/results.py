@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from imgep.history import RunFormatError, file_sha256, load_run, write_json
+from imgep.history import RunFormatError, file_sha256, load_run, read_document, write_json
 
 RESULTS_FORMAT = 1
 
@@ -23,12 +23,8 @@ class ResultsError(ValueError):
 
 def load_manifest(path: Path) -> dict:
     path = Path(path)
-    try:
-        manifest = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ResultsError(f"{path}: no campaign manifest (run the campaign first)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ResultsError(f"{path}: not a readable campaign manifest ({exc})") from None
+    manifest = read_document(path, json.loads, ResultsError, "no campaign manifest (run the campaign first)",
+                             "not a readable campaign manifest")  # fmt: skip
     if not isinstance(manifest, dict) or "runs" not in manifest or "name" not in manifest:
         raise ResultsError(f"{path}: not a campaign manifest (no 'runs')")
     return manifest
@@ -110,12 +106,9 @@ def write_results(path: Path, results: dict) -> None:
 
 def load_results(path: Path) -> dict:
     path = Path(path)
-    try:
-        results = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise ResultsError(f"{path}: no results file (run `make figures` or `imgep aggregate` first)") from None
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ResultsError(f"{path}: not a readable results file ({exc})") from None
+    results = read_document(path, json.loads, ResultsError,
+                            "no results file (run `make figures` or `imgep aggregate` first)",
+                            "not a readable results file")  # fmt: skip
     if not isinstance(results, dict) or results.get("format") != RESULTS_FORMAT or "groups" not in results:
         raise ResultsError(f"{path}: not an imgep results file (format {RESULTS_FORMAT})")
     return results
