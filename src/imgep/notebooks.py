@@ -3,7 +3,7 @@
 A notebook's parameters live in its cell tagged ``parameters`` (plain assignments with defaults for a reader who
 opens it by hand).  Executing inserts a cell right after it that assigns the given values, runs every cell with
 nbclient on a fresh kernel, and writes the executed copy atomically.  A failing cell raises NotebookError naming
-the notebook, the cell and the error; nothing is written then.
+the notebook and the error; nothing is written then.
 """
 
 from __future__ import annotations
@@ -38,8 +38,9 @@ def inject_parameters(nb, params: dict) -> None:
     nb.cells.insert(tagged[0] + 1 if tagged else 0, cell)
 
 
-def execute_notebook(path: Path, params: dict, out: Path | None = None, *, cwd: Path | None = None) -> None:
-    """Run notebook ``path`` with ``params`` on a fresh kernel; write the executed copy to ``out`` if given."""
+def execute_notebook(path: Path, params: dict, out: Path | None = None) -> None:
+    """Run notebook ``path`` with ``params`` on a fresh kernel in the current folder; write the executed copy to
+    ``out`` if given."""
     import nbformat
     from nbclient import NotebookClient
     from nbclient.exceptions import CellExecutionError
@@ -53,7 +54,7 @@ def execute_notebook(path: Path, params: dict, out: Path | None = None, *, cwd: 
         raise NotebookError(f"{path}: not a readable notebook ({type(exc).__name__}: {exc})") from None
     inject_parameters(nb, params)
     client = NotebookClient(nb, timeout=TIMEOUT_S, kernel_name="python3",
-                            resources={"metadata": {"path": str(cwd or Path.cwd())}})  # fmt: skip
+                            resources={"metadata": {"path": str(Path.cwd())}})  # fmt: skip
     try:
         client.execute()
     except CellExecutionError as exc:
