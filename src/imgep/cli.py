@@ -331,7 +331,7 @@ def cmd_coverage(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from imgep.campaign import CampaignSpecError, load_spec, plan, resolve
+    from imgep.campaign import CampaignSpecError, load_spec, plan
     from imgep.executors import model_fingerprints, run_campaign, run_state
 
     try:
@@ -339,10 +339,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
     except CampaignSpecError as exc:
         raise UsageError(f"imgep campaign: {exc}") from None
     root = args.root or Path("data") / spec.name
-    for path in sorted(resolve(root, p) for p in set(spec.models.values())):
-        if not Path(path).is_file():
-            raise UsageError(f"imgep campaign: {args.spec}: [models] {path}: no such model file")
-    try:
+    try:  # loading checks every model file: a missing or corrupt one stops here, before anything runs
         fingerprints = model_fingerprints(spec, root)
     except ValueError as exc:
         raise UsageError(f"imgep campaign: {exc}") from None
@@ -351,7 +348,7 @@ def cmd_campaign(args: argparse.Namespace) -> int:
             print(f"{state.task.label}\t{state.state}\t{state.reason}")
         return 0
     try:
-        run_campaign(spec, root, workers=args.workers, dask=args.dask)
+        run_campaign(spec, root, workers=args.workers, dask=args.dask, fingerprints=fingerprints)
     except ValueError as exc:  # an unreachable scheduler
         raise UsageError(f"imgep campaign: {exc}") from None
     except RuntimeError as exc:

@@ -184,15 +184,17 @@ def run_campaign(
     *,
     workers: int = 1,
     dask: str | None = None,
+    fingerprints: dict[str, str] | None = None,
     log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
 ) -> dict:
     """Run the campaign's missing and invalid runs, then write root/campaign.json listing every run.
 
+    ``fingerprints`` are the models' (from :func:`model_fingerprints`, computed here when not given).
     Returns the manifest.  Raises RuntimeError naming the failed runs if any failed (no manifest is written then;
     the runs that finished stay, and the next call skips them).
     """
     started = time.perf_counter()
-    tasks = plan(spec, root, model_fingerprints(spec, root))
+    tasks = plan(spec, root, fingerprints if fingerprints is not None else model_fingerprints(spec, root))
     states = [run_state(task) for task in tasks]
     todo = [s.task.to_dict() for s in states if s.state != "finished"]
     for s in states:
