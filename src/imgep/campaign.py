@@ -29,21 +29,30 @@ import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from imgep.algorithms import ALGORITHMS, ONLINE_EPOCHS
-from imgep.envs import ENVIRONMENTS, Arm2BallsConfig
+from imgep.algorithms import ALGORITHMS, MODEL_KINDS, ONLINE_EPOCHS
+from imgep.envs import ENVIRONMENTS
+from imgep.errors import ImgepError
 from imgep.explorer import ExploreConfig
-from imgep.history import read_document
+from imgep.fileio import read_document
 from imgep.primitives import CONTROLLERS
 
 TOP_KEYS = {"name", "env", "episodes", "seeds", "controllers", "algorithms", "threads", "models", "settings",
             "algorithm", "description"}  # fmt: skip
-MODEL_KINDS = {"vae": ("rge-vae",), "betavae": ("rge-betavae", "mge-betavae")}
 RUN_SETTINGS = {"goal_sampler", "goal_bound", "online_epochs"}
-ENV_SETTINGS = {f.name for f in fields(Arm2BallsConfig)} - {"controller"}
 EXPLORE_SETTINGS = {f.name for f in fields(ExploreConfig)} - {"episodes"}
+NO_CONTROLLER = "default"  # the controller label of runs in an environment without a choice of controller
 
 
-class CampaignSpecError(ValueError):
+def env_settings(env: str) -> set[str]:
+    """The constants of environment ``env`` a spec may set (its controller is the ``controllers`` key)."""
+    return {f.name for f in fields(ENVIRONMENTS[env].Config)} - {"controller"}
+
+
+def has_controller(env: str) -> bool:
+    return "controller" in {f.name for f in fields(ENVIRONMENTS[env].Config)}
+
+
+class CampaignSpecError(ImgepError):
     """A campaign spec that cannot be run as written; the message names the file and the key."""
 
 
@@ -56,7 +65,8 @@ class RunTask:
     controller: str
     seed: int
     out: str  # the run folder
-    env: dict  # Arm2BallsConfig fields
+    env_name: str
+    env: dict  # the environment's Config fields
     explore: dict  # ExploreConfig fields
     goal_sampler: str = "normal"
     goal_bound: float = 2.5
@@ -112,18 +122,23 @@ def parse_spec(raw: dict, path: Path) -> CampaignSpec:
         raise fail(f"env {env!r} is unknown; known: {', '.join(sorted(ENVIRONMENTS))}")
     episodes = _positive(raw["episodes"], "episodes", fail)
     seeds = _seeds(raw["seeds"], fail)
-    controllers = _names(raw.get("controllers", ["dmp"]), "controllers", CONTROLLERS, fail)
+    if has_controller(env):
+        controllers = _names(raw.get("controllers", ["dmp"]), "controllers", CONTROLLERS, fail)
+    elif "controllers" in raw:
+        raise fail(f"controllers: environment {env} has no choice of controller")
+    else:
+        controllers = (NO_CONTROLLER,)
     algorithms = _names(raw["algorithms"], "algorithms", tuple(ALGORITHMS), fail)
     threads = _positive(raw.get("threads", 1), "threads", fail)
     models = _models(raw.get("models", {}), algorithms, fail)
-    settings = _settings(raw.get("settings", {}), "[settings]", fail)
+    settings = _settings(raw.get("settings", {}), "[settings]", env, fail)
     per_algorithm = raw.get("algorithm", {})
     if not isinstance(per_algorithm, dict):
         raise fail("[algorithm] must be a table of per-algorithm tables")
     for algo, table in per_algorithm.items():
         if algo not in algorithms:
             raise fail(f"[algorithm.{algo}]: not one of this campaign's algorithms ({', '.join(algorithms)})")
-        per_algorithm[algo] = _settings(table, f"[algorithm.{algo}]", fail)
+        per_algorithm[algo] = _settings(table, f"[algorithm.{algo}]", env, fail)
     spec = CampaignSpec(path, name, env, episodes, seeds, controllers, algorithms, threads, models, settings,
                         per_algorithm, str(raw.get("description", "")))  # fmt: skip
     for algo in algorithms:  # build every config once now, so a bad value fails before any run starts
@@ -173,39 +188,38 @@ def _models(value: object, algorithms: tuple[str, ...], fail) -> dict[str, str]:
         if kind not in MODEL_KINDS:
             raise fail(f"[models]: unknown model {kind!r}; known: {', '.join(MODEL_KINDS)}")
         _string(path, f"[models] {kind}", fail)
-    for kind, users in MODEL_KINDS.items():
-        needed = [a for a in algorithms if a in users]
-        if needed and kind not in value:
-            raise fail(f'{needed[0]} needs a trained model: add {kind} = "FILE" under [models]')
+    for algo in algorithms:
+        kind = ALGORITHMS[algo].model
+        if kind is not None and kind not in value:
+            raise fail(f'{algo} needs a trained model: add {kind} = "FILE" under [models]')
     return dict(value)
 
 
-def _settings(value: object, where: str, fail) -> dict:
+def _settings(value: object, where: str, env: str, fail) -> dict:
     if not isinstance(value, dict):
         raise fail(f"{where} must be a table")
-    known = ENV_SETTINGS | EXPLORE_SETTINGS | RUN_SETTINGS
+    known = env_settings(env) | EXPLORE_SETTINGS | RUN_SETTINGS
     for key in value:
         if key not in known:
             raise fail(f"{where}: unknown key {key!r}; known: {', '.join(sorted(known))}")
     return dict(value)
 
 
-def _configs(spec: CampaignSpec, algo: str, controller: str) -> tuple[Arm2BallsConfig, ExploreConfig, dict]:
-    """The resolved env and explore configs of one run, and its run-level settings."""
+def _configs(spec: CampaignSpec, algo: str, controller: str) -> tuple[dict, ExploreConfig, dict]:
+    """The resolved environment constants and explore config of one run, and its run-level settings."""
     merged = {**spec.settings, **spec.per_algorithm.get(algo, {})}
     algorithm = ALGORITHMS[algo]
-    env = Arm2BallsConfig(controller=controller, **{k: v for k, v in merged.items() if k in ENV_SETTINGS})
-    explore = {k: v for k, v in merged.items() if k in EXPLORE_SETTINGS}
-    if algorithm.goal_space is None:
-        explore["bootstrap"] = spec.episodes
-    else:
-        explore.setdefault("bootstrap", min(algorithm.bootstrap, spec.episodes))
+    env = {k: v for k, v in merged.items() if k in env_settings(spec.env)}
+    if has_controller(spec.env):
+        env["controller"] = controller
+    env = asdict(ENVIRONMENTS[spec.env].Config(**env))  # checks every constant now
+    explore = algorithm.explore_config(spec.episodes, **{k: v for k, v in merged.items() if k in EXPLORE_SETTINGS})
     run = {k: v for k, v in merged.items() if k in RUN_SETTINGS}
     if algorithm.goal_space == "online":
         run.setdefault("online_epochs", ONLINE_EPOCHS)
     elif "online_epochs" in run:
         raise ValueError(f"online_epochs applies to rge-online only, not {algo}")
-    return env, ExploreConfig(episodes=spec.episodes, **explore), run
+    return env, explore, run
 
 
 def resolve(root: Path, relative: str) -> str:
@@ -215,10 +229,8 @@ def resolve(root: Path, relative: str) -> str:
 
 def model_for(spec: CampaignSpec, algo: str) -> str | None:
     """The [models] entry algorithm ``algo`` explores with, or None."""
-    for kind, users in MODEL_KINDS.items():
-        if algo in users:
-            return spec.models[kind]
-    return None
+    kind = ALGORITHMS[algo].model
+    return None if kind is None else spec.models[kind]
 
 
 def plan(spec: CampaignSpec, root: Path, fingerprints: dict[str, str] | None = None) -> list[RunTask]:
@@ -232,7 +244,7 @@ def plan(spec: CampaignSpec, root: Path, fingerprints: dict[str, str] | None = N
             model_path = resolve(root, model) if model else None
             for seed in spec.seeds:
                 out = Path(root) / "runs" / controller / algo / f"seed{seed:02d}"
-                tasks.append(RunTask(spec.name, algo, controller, seed, str(out), asdict(env), asdict(explore),
+                tasks.append(RunTask(spec.name, algo, controller, seed, str(out), spec.env, env, asdict(explore),
                                      model_path=model_path, model_fingerprint=fingerprints.get(model_path),
                                      threads=spec.threads, **run))  # fmt: skip
     return tasks

@@ -1,11 +1,14 @@
-"""Command-line front door: ``imgep explore`` and ``imgep coverage``. Each subcommand is a thin call.
+"""Command-line front door: ``imgep explore``, ``dataset``, ``train-vae``, ``campaign``, ... Each subcommand is a
+thin call into the library.
 
-Bad input exits with status 2 and one line on stderr naming the flag or file and what is wrong.
+Bad input exits with status 2 and one line on stderr naming the flag or file and what is wrong: every error the
+library raises for bad input is an ``ImgepError``, and a ``SettingError`` names the setting, which becomes its flag.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 from dataclasses import fields, replace
@@ -14,17 +17,16 @@ from pathlib import Path
 import numpy as np
 
 from imgep.algorithms import ALGORITHMS, get_algorithm
-from imgep.envs import ENVIRONMENTS, Arm2BallsConfig
+from imgep.envs import ENVIRONMENTS
+from imgep.errors import ImgepError, SettingError
 from imgep.explorer import ExploreConfig
-from imgep.history import HISTORY_FILE, RunFormatError, load_history
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
-from imgep.primitives import CONTROLLERS
 
 EXIT_USAGE = 2
 
 
-class UsageError(Exception):
-    """Bad input from the user: reported as one line, exit status 2."""
+class UsageError(ImgepError):
+    """Bad input caught by the command line itself: reported as one line, exit status 2."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -32,6 +34,24 @@ class Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> None:
         raise UsageError(f"{self.prog}: {message}")
+
+
+def bool_arg(text: str) -> bool:
+    if text.lower() in ("yes", "true", "1"):
+        return True
+    if text.lower() in ("no", "false", "0"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected yes or no, got {text!r}")
+
+
+def number_arg(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not np.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
 
 
 def positive_int(text: str) -> int:
@@ -72,16 +92,7 @@ def build_parser() -> Parser:
     ex = sub.add_parser("explore", help="run one exploration and write OUT/history.npz and OUT/run.json")
     ex.add_argument("--env", choices=sorted(ENVIRONMENTS), default="arm2balls")
     ex.add_argument("--algo", choices=list(ALGORITHMS), required=True)
-    ex.add_argument("--controller", choices=CONTROLLERS, default="dmp", help="motion primitive (default: dmp)")
     ex.add_argument("--episodes", type=positive_int, default=10_000, help="whole budget, bootstrap included")
-    ex.add_argument(
-        "--bootstrap", type=int_arg, default=None, help="random episodes first (default: 100 EFR, 400 VAE, 2000 Online)"
-    )
-    ex.add_argument("--noise", type=non_negative_float, default=ExploreConfig.noise, help="σ in parameter units")
-    ex.add_argument("--n-explore", type=int_arg, default=ExploreConfig.n_explore, help="noisy episodes per goal")
-    ex.add_argument("--n-exploit", type=int_arg, default=ExploreConfig.n_exploit, help="greedy episodes per goal")
-    ex.add_argument("--module-epsilon", type=non_negative_float, default=ExploreConfig.module_epsilon)
-    ex.add_argument("--interest-window", type=positive_int, default=ExploreConfig.interest_window)
     ex.add_argument("--vae", type=Path, help="trained model file for rge-vae, rge-betavae, mge-betavae")
     ex.add_argument("--goal-sampler", choices=("normal", "kde"), default="normal", help="latent goals (default: prior)")
     ex.add_argument("--goal-bound", type=positive_float, default=2.5, help="latent goals are clipped to ±this")
@@ -89,11 +100,10 @@ def build_parser() -> Parser:
     ex.add_argument("--out", type=Path, required=True, help="run folder to create")
     ex.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
     ex.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
-    env = ex.add_argument_group("Arm-2-Balls constants")
-    env.add_argument("--object-size", type=positive_float, default=Arm2BallsConfig.object_size, help="grasp radius")
-    env.add_argument("--distractor-noise", type=non_negative_float, default=Arm2BallsConfig.distractor_noise)
-    env.add_argument("--distractor-bound", type=positive_float, default=Arm2BallsConfig.distractor_bound)
-    env.add_argument("--n-steps", type=positive_int, default=Arm2BallsConfig.n_steps)
+    add_setting_flags(ex.add_argument_group("explorer settings (default: the authors' campaign values)"),
+                      [ExploreConfig], skip={"episodes"}, help=EXPLORE_HELP)  # fmt: skip
+    add_setting_flags(ex.add_argument_group("environment constants (default: the environment's)"),
+                      [cls.Config for cls in ENVIRONMENTS.values()], skip=set(), help=ENV_HELP)  # fmt: skip
 
     ds = sub.add_parser("dataset", help="render a dataset of observations (ball, distractor uniform in [-1, 1]^4)")
     ds.add_argument("--env", choices=sorted(ENVIRONMENTS), default="arm2balls")
@@ -148,51 +158,92 @@ def build_parser() -> Parser:
     return parser
 
 
-def configs_from_args(args: argparse.Namespace) -> tuple[Arm2BallsConfig, ExploreConfig]:
-    """Validated configs; a bad value becomes a UsageError naming its flag."""
+EXPLORE_HELP = {
+    "bootstrap": "random episodes first (default: 100 EFR, 400 VAE, 2000 Online; RPE: all)",
+    "noise": "σ of the perturbation, in parameter units",
+    "n_explore": "noisy episodes per goal",
+    "n_exploit": "greedy episodes per goal",
+    "schedule": "block (simulation) or episode (robot)",
+}
+ENV_HELP = {"object_size": "grasp radius", "controller": "motion primitive: dmp or rbf"}
+
+
+def add_setting_flags(group, configs: list[type], *, skip: set[str], help: dict[str, str]) -> None:
+    """One flag per scalar field of the ``configs`` dataclasses (``--n-explore`` for ``n_explore``), default None:
+    the value is checked by the config itself, and only the flags given are passed on."""
+    seen = set()
+    for config in configs:
+        for f in fields(config):
+            if f.name in skip or f.name in seen or not isinstance(f.default, (bool, int, float, str)):
+                continue
+            seen.add(f.name)
+            flag, shown = "--" + f.name.replace("_", "-"), f"default: {f.default}"
+            text = f"{help[f.name]} ({shown})" if f.name in help else shown
+            if isinstance(f.default, bool):
+                group.add_argument(flag, dest=f.name, type=bool_arg, metavar="{yes,no}", help=text)
+            else:
+                kind = {int: int_arg, float: number_arg, str: str}[type(f.default)]
+                group.add_argument(flag, dest=f.name, type=kind, help=text)
+
+
+def setting_flag(error: SettingError) -> UsageError:
+    """A library SettingError as the command line says it: the setting becomes its flag."""
+    return UsageError(f"--{error.setting.replace('_', '-')} {error.value}: {error.reason}")
+
+
+def given(args: argparse.Namespace, config: type, skip: set[str] = frozenset()) -> dict:
+    """The flags given (not None) among ``config``'s fields."""
+    return {f.name: getattr(args, f.name) for f in fields(config)
+            if f.name not in skip and getattr(args, f.name, None) is not None}  # fmt: skip
+
+
+def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
+    """The environment's constants and the explore config; a bad value becomes a UsageError naming its flag."""
     algorithm = get_algorithm(args.algo)
-    if args.bootstrap is None:
-        args.bootstrap = min(algorithm.bootstrap, args.episodes) if algorithm.goal_space else args.episodes
-    if algorithm.goal_space and not 0 <= args.bootstrap <= args.episodes:
-        raise UsageError(f"--bootstrap {args.bootstrap}: must be between 0 and --episodes ({args.episodes})")
-    if args.n_explore < 0 or args.n_exploit < 0 or args.n_explore + args.n_exploit == 0:
-        raise UsageError(f"--n-explore {args.n_explore} --n-exploit {args.n_exploit}: need >= 0 each, > 0 in all")
-    if args.module_epsilon > 1:
-        raise UsageError(f"--module-epsilon {args.module_epsilon}: must lie in [0, 1]")
-    env_names = {f.name for f in fields(Arm2BallsConfig)}
-    explore_names = {f.name for f in fields(ExploreConfig)}
-    values = vars(args)
-    env_config = Arm2BallsConfig(**{k: v for k, v in values.items() if k in env_names})
-    explore = {k: v for k, v in values.items() if k in explore_names}
-    if algorithm.goal_space is None:
-        explore["bootstrap"] = args.episodes
+    env_cls = ENVIRONMENTS[args.env]
+    env_names = {f.name for f in fields(env_cls.Config)}
+    all_env = {f.name for cls in ENVIRONMENTS.values() for f in fields(cls.Config)} - set(fields_of(ExploreConfig))
+    foreign = sorted(n for n in all_env - env_names if getattr(args, n, None) is not None)
+    if foreign:
+        raise UsageError(f"--{foreign[0].replace('_', '-')}: not a constant of environment {args.env}")
     if algorithm.goal_space == "vae" and args.vae is None:
         raise UsageError(f"--algo {args.algo}: needs a trained model, --vae FILE")
     if algorithm.goal_space != "vae" and args.vae is not None:
         raise UsageError(f"--vae {args.vae}: --algo {args.algo} does not use a trained model")
     if args.vae is not None and not args.vae.is_file():
         raise UsageError(f"--vae {args.vae}: no such model file")
-    return env_config, ExploreConfig(**explore)
+    try:
+        env_config = dataclasses.asdict(env_cls.Config(**given(args, env_cls.Config)))
+        explore = algorithm.explore_config(args.episodes, **given(args, ExploreConfig, {"episodes"}))
+    except SettingError as exc:
+        raise setting_flag(exc) from None
+    return env_config, explore
+
+
+def fields_of(config: type) -> list[str]:
+    return [f.name for f in fields(config)]
 
 
 def cmd_explore(args: argparse.Namespace) -> int:
     from imgep.algorithms import build_goal_space
-    from imgep.envs import Arm2Balls
-    from imgep.runner import OutputFolderError, prepare_output, run_exploration
+    from imgep.envs import make_env
+    from imgep.formats.run import OutputFolderError, prepare_output
+    from imgep.runner import run_exploration
 
+    env_config, explore_config = configs_from_args(args)
+    model = load_model_arg(args.vae)
+    try:  # refuse a model of the wrong kind before anything is written
+        build_goal_space(args.algo, make_env(args.env, env_config), model=model, sampler=args.goal_sampler)
+    except SettingError as exc:
+        raise UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else setting_flag(exc) from None
     try:
-        env_config, explore_config = configs_from_args(args)
-        model = load_model_arg(args.vae)
-        try:  # refuse a model of the wrong kind before anything is written
-            build_goal_space(args.algo, Arm2Balls(env_config), model=model, sampler=args.goal_sampler)
-        except ValueError as exc:
-            raise UsageError(f"--vae {args.vae}: {exc}") from None
         prepare_output(args.out, args.overwrite)
-    except (UsageError, OutputFolderError) as exc:
-        raise UsageError(f"imgep explore: {exc}") from None
+    except OutputFolderError as exc:
+        raise UsageError(f"--out {exc}") from None
     with progress_bar(explore_config.episodes, enabled=not args.no_progress) as progress:
         record = run_exploration(
             algo=args.algo,
+            env=args.env,
             env_config=env_config,
             explore_config=explore_config,
             seed=args.seed,
@@ -204,8 +255,9 @@ def cmd_explore(args: argparse.Namespace) -> int:
             progress=progress,
         )
     cov = record["coverage"]
+    where = args.env if record["controller"] is None else f"{args.env}, {record['controller']}"
     print(
-        f"{args.algo} ({record['controller']}, seed {args.seed}): {explore_config.episodes} episodes, "
+        f"{args.algo} ({where}, seed {args.seed}): {explore_config.episodes} episodes, "
         f"coverage {cov['ratio'][-1]:.4f} on {cov['grid']}x{cov['grid']}, "
         f"{record['episodes_per_second']:,.0f} episodes/s -> {args.out}"
     )
@@ -238,7 +290,7 @@ def load_model_arg(path: Path | None):
     """The trained model named by --vae, or None; a bad file becomes a UsageError naming it."""
     if path is None:
         return None
-    from imgep.vae import ModelFormatError, load_vae
+    from imgep.formats.model import ModelFormatError, load_vae
 
     try:
         return load_vae(path)
@@ -259,25 +311,26 @@ def refuse_existing(path: Path, overwrite: bool, flag: str = "--out") -> None:
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from imgep.datasets import save_dataset, uniform_dataset
+    from imgep.datasets import write_uniform_dataset
 
+    if args.env != "arm2balls":
+        raise UsageError(f"--env {args.env}: uniform datasets are made for arm2balls only")
     refuse_existing(args.out, args.overwrite)
-    env = ENVIRONMENTS[args.env]()
-    data = uniform_dataset(env, args.n, np.random.default_rng(args.seed))
-    meta = save_dataset(args.out, data, seed=args.seed, env=env)
+    meta = write_uniform_dataset(args.out, ENVIRONMENTS[args.env](), args.n, args.seed)
     print(f"{args.n} observations (seed {args.seed}), fingerprint {meta['fingerprint'][:12]} -> {args.out}")
     return 0
 
 
 def cmd_train_vae(args: argparse.Namespace) -> int:
-    from imgep.datasets import DatasetFormatError, load_dataset
-    from imgep.vae import PRESETS, save_vae, train_vae
+    from imgep.formats.dataset import DatasetFormatError, load_dataset
+    from imgep.formats.model import save_vae
+    from imgep.vae import PRESETS, train_vae
 
     refuse_existing(args.out, args.overwrite)
     try:
         data, _ = load_dataset(args.data)
     except DatasetFormatError as exc:
-        raise UsageError(f"imgep train-vae: --data {exc}") from None
+        raise UsageError(f"--data {exc}") from None
     chosen = {
         "beta": args.beta, "latents": args.latents, "capacity_max": args.capacity,
         "capacity_steps": args.capacity_steps, "epochs": args.epochs, "lr": args.lr, "batch_size": args.batch_size,
@@ -316,14 +369,13 @@ class epoch_bar(progress_bar):
 
 
 def cmd_coverage(args: argparse.Namespace) -> int:
-    try:
-        arrays = load_history(args.run / HISTORY_FILE)
-    except RunFormatError as exc:
-        raise UsageError(f"imgep coverage: {exc}") from None
-    ball = arrays["ball"]
-    marks = checkpoints(len(ball), args.every)
-    ratios = coverage_curve(ball, marks, args.grid)
-    print(f"# coverage of {args.run} on a {args.grid}x{args.grid} grid over [-1, 1]^2")
+    from imgep.formats.run import load_run
+
+    record, arrays = load_run(args.run)
+    points = arrays[record["evaluated"]]
+    marks = checkpoints(len(points), args.every)
+    ratios = coverage_curve(points, marks, args.grid)
+    print(f"# coverage of {args.run} ({record['evaluated']}) on a {args.grid}x{args.grid} grid over [-1, 1]^2")
     print("episodes\tratio")
     for n, r in zip(marks, ratios, strict=True):
         print(f"{n}\t{r:.6f}")
@@ -331,39 +383,28 @@ def cmd_coverage(args: argparse.Namespace) -> int:
 
 
 def cmd_campaign(args: argparse.Namespace) -> int:
-    from imgep.campaign import CampaignSpecError, load_spec, plan
+    from imgep.campaign import load_spec, plan
     from imgep.executors import model_fingerprints, run_campaign, run_state
 
-    try:
-        spec = load_spec(args.spec)
-    except CampaignSpecError as exc:
-        raise UsageError(f"imgep campaign: {exc}") from None
+    spec = load_spec(args.spec)
     root = args.root or Path("data") / spec.name
-    try:  # loading checks every model file: a missing or corrupt one stops here, before anything runs
-        fingerprints = model_fingerprints(spec, root)
-    except ValueError as exc:
-        raise UsageError(f"imgep campaign: {exc}") from None
+    fingerprints = model_fingerprints(spec, root)  # loading checks every model: a bad one stops the campaign here
     if args.dry_run:
         for state in map(run_state, plan(spec, root, fingerprints)):
             print(f"{state.task.label}\t{state.state}\t{state.reason}")
         return 0
     try:
         run_campaign(spec, root, workers=args.workers, dask=args.dask, fingerprints=fingerprints)
-    except ValueError as exc:  # an unreachable scheduler
-        raise UsageError(f"imgep campaign: {exc}") from None
-    except RuntimeError as exc:
+    except RuntimeError as exc:  # runs failed: the finished ones stay, and the next call skips them
         print(f"error: imgep campaign: {exc}", file=sys.stderr)
         return 1
     return 0
 
 
 def cmd_aggregate(args: argparse.Namespace) -> int:
-    from imgep.results import ResultsError, aggregate, write_results
+    from imgep.results import aggregate, write_results
 
-    try:
-        results = aggregate(args.manifest)
-    except ResultsError as exc:
-        raise UsageError(f"imgep aggregate: {exc}") from None
+    results = aggregate(args.manifest)
     write_results(args.out, results)
     n = sum(len(e["seeds"]) for g in results["groups"].values() for e in g.values())
     print(f"{results['campaign']}: {n} runs -> {args.out}")
@@ -389,26 +430,17 @@ def parse_params(items: list[str]) -> dict:
 
 
 def cmd_notebook(args: argparse.Namespace) -> int:
-    from imgep.notebooks import NotebookError, execute_notebook
+    from imgep.notebooks import execute_notebook
 
-    params = parse_params(args.param)
-    try:
-        execute_notebook(args.notebook, params, args.out)
-    except NotebookError as exc:
-        print(f"error: imgep notebook: {exc}", file=sys.stderr)
-        return 1
+    execute_notebook(args.notebook, parse_params(args.param), args.out)
     print(f"executed {args.notebook}" + (f" -> {args.out}" if args.out else ""))
     return 0
 
 
 def cmd_report(args: argparse.Namespace) -> int:
-    from imgep.report import ClaimsError, build_report, write_report
-    from imgep.results import ResultsError
+    from imgep.report import build_report, write_report
 
-    try:
-        text = build_report(args.claims, args.results, args.stats, args.figures, args.out)
-    except (ClaimsError, ResultsError) as exc:
-        raise UsageError(f"imgep report: {exc}") from None
+    text = build_report(args.claims, args.results, args.stats, args.figures, args.out)
     write_report(args.out, text)
     print(f"report -> {args.out}")
     return 0
@@ -429,9 +461,13 @@ COMMANDS = {
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return COMMANDS[args.command](args)
-    except UsageError as exc:
+    except UsageError as exc:  # argparse's message already names the command
         print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        return COMMANDS[args.command](args)
+    except ImgepError as exc:
+        print(f"error: imgep {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         print("error: interrupted; the run folder holds no complete run", file=sys.stderr)

@@ -9,7 +9,6 @@ thread count (the spec's ``threads``), which keeps its floats identical whicheve
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from collections.abc import Callable, Iterator
@@ -19,11 +18,10 @@ from multiprocessing import get_context
 from pathlib import Path
 
 from imgep.campaign import CampaignSpec, RunTask, plan, resolve
-from imgep.history import RECORD_FILE, RunFormatError, load_run, write_json
+from imgep.errors import ImgepError
+from imgep.formats.manifest import MANIFEST_FILE, load_manifest, write_last_run, write_manifest
+from imgep.formats.run import RECORD_FILE, RunFormatError, load_run
 
-MANIFEST_FILE = "campaign.json"
-LAST_RUN_FILE = "campaign-last-run.json"  # how many runs the latest call that ran any executed, and its wall time
-MANIFEST_FORMAT = 1
 DASK_CONNECT_TIMEOUT = "10s"
 
 
@@ -35,8 +33,8 @@ class RunState:
 
 
 def model_fingerprints(spec: CampaignSpec, root: Path) -> dict[str, str]:
-    """Fingerprint of each model file the campaign uses (loading checks it); ValueError names a bad file."""
-    from imgep.vae import ModelFormatError, load_vae
+    """Fingerprint of each model file the campaign uses; loading checks it (ModelFormatError naming a bad file)."""
+    from imgep.formats.model import ModelFormatError, load_vae
 
     out = {}
     for relative in sorted(set(spec.models.values())):
@@ -44,16 +42,18 @@ def model_fingerprints(spec: CampaignSpec, root: Path) -> dict[str, str]:
         try:
             out[path] = load_vae(path).fingerprint
         except ModelFormatError as exc:
-            raise ValueError(f"{spec.path}: [models] {exc}") from None
+            raise ModelFormatError(f"{spec.path}: [models] {exc}") from None
     return out
 
 
 def expected_config(task: RunTask) -> dict:
     """The ``config`` entry the run record of ``task`` must carry."""
+    from imgep.envs import ENVIRONMENTS
+    from imgep.explorer import ExploreConfig
     from imgep.runner import run_config
 
-    env, explore = _configs(task)
-    return run_config(explore, env, task.goal_sampler, task.goal_bound, _train_config(task))
+    env = ENVIRONMENTS[task.env_name].Config(**task.env)
+    return run_config(ExploreConfig(**task.explore), env, task.goal_sampler, task.goal_bound, _train_config(task))
 
 
 def run_state(task: RunTask) -> RunState:
@@ -65,7 +65,7 @@ def run_state(task: RunTask) -> RunState:
         record, _ = load_run(folder)
     except RunFormatError as exc:
         return RunState(task, "invalid", str(exc))
-    wanted = {"algo": task.algo, "controller": task.controller, "seed": task.seed, "config": expected_config(task)}
+    wanted = {"algo": task.algo, "env": task.env_name, "seed": task.seed, "config": expected_config(task)}
     for key, value in wanted.items():
         if record.get(key) != value:
             return RunState(task, "invalid", f"{folder}: {key} differs from the campaign spec")
@@ -81,7 +81,9 @@ def execute(task_dict: dict) -> dict:
     """
     import torch
 
-    from imgep.runner import prepare_output, run_exploration
+    from imgep.explorer import ExploreConfig
+    from imgep.formats.run import prepare_output
+    from imgep.runner import run_exploration
 
     task = RunTask(**task_dict)
     torch.set_num_threads(task.threads)
@@ -89,11 +91,11 @@ def execute(task_dict: dict) -> dict:
     for stale in out.glob(".*.part"):  # temporaries of a run killed mid-write
         stale.unlink()
     prepare_output(out, overwrite=True)
-    env, explore = _configs(task)
     record = run_exploration(
         algo=task.algo,
-        env_config=env,
-        explore_config=explore,
+        env=task.env_name,
+        env_config=task.env,
+        explore_config=ExploreConfig(**task.explore),
         seed=task.seed,
         out=out,
         model_path=Path(task.model_path) if task.model_path else None,
@@ -102,13 +104,6 @@ def execute(task_dict: dict) -> dict:
         train_config=_train_config(task),
     )
     return _summary(task, record)
-
-
-def _configs(task: RunTask):
-    from imgep.envs import Arm2BallsConfig
-    from imgep.explorer import ExploreConfig
-
-    return Arm2BallsConfig(**task.env), ExploreConfig(**task.explore)
 
 
 def _train_config(task: RunTask):
@@ -162,7 +157,7 @@ def run_dask(tasks: list[dict], address: str) -> Iterator[tuple[dict, dict | Bas
     try:
         client = Client(address, timeout=DASK_CONNECT_TIMEOUT)
     except (OSError, TimeoutError) as exc:
-        raise ValueError(f"--dask {address}: cannot reach the scheduler ({exc})") from None
+        raise ImgepError(f"Dask scheduler {address}: cannot reach it ({exc})") from None
     with client:
         futures = {client.submit(execute, task, pure=False, key=f"imgep-{_key(task)}"): task for task in tasks}
         for future in as_completed(futures):
@@ -210,24 +205,15 @@ def run_campaign(
     failures = _collect(results, len(todo), started, log)
     if failures:
         raise RuntimeError(f"campaign {spec.name}: {len(failures)} run(s) failed: " + "; ".join(failures))
-    manifest = json.loads(json.dumps(_manifest(spec, root, tasks)))  # as it reads back: tuples become lists
-    path = Path(root) / MANIFEST_FILE
-    unchanged = path.exists() and _read_json(path) == manifest
-    if not unchanged:  # an unchanged manifest keeps its date, so make rebuilds nothing downstream of it
-        write_json(path, manifest)
+    manifest = _manifest(spec, root, tasks)
+    written = write_manifest(root, manifest)  # an unchanged manifest keeps its date: make rebuilds nothing after it
     seconds = time.perf_counter() - started
     if todo:
-        record = {"executed": len(todo), "runs": len(tasks), "workers": workers, "dask": dask, "wall_seconds": seconds}
-        write_json(Path(root) / LAST_RUN_FILE, record)
-    log(f"campaign {spec.name}: done in {seconds:.1f} s -> {path}{' (unchanged)' if unchanged else ''}")
-    return {**manifest, "executed": len(todo), "wall_seconds": seconds}
-
-
-def _read_json(path: Path) -> dict | None:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
+        write_last_run(root, {"executed": len(todo), "runs": len(tasks), "workers": workers, "dask": dask,
+                              "wall_seconds": seconds})  # fmt: skip
+    path = Path(root) / MANIFEST_FILE
+    log(f"campaign {spec.name}: done in {seconds:.1f} s -> {path}{'' if written else ' (unchanged)'}")
+    return {**load_manifest(path), "executed": len(todo), "wall_seconds": seconds}
 
 
 def _collect(results, total: int, started: float, log) -> list[str]:
@@ -254,9 +240,9 @@ def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask]) -> dict:
         summary = {k: v for k, v in _summary(task, record).items() if k != "wall_seconds"}
         runs.append({**summary, "path": str(Path(task.out).relative_to(root))})
     return {
-        "format": MANIFEST_FORMAT,
         "name": spec.name,
         "spec": str(spec.path),
+        "env": spec.env,
         "description": spec.description,
         "episodes": spec.episodes,
         "seeds": list(spec.seeds),

@@ -1,24 +1,43 @@
-"""The exploration loop: random bootstrap, then blocks of goal-directed episodes (Algorithms 1 and 3).
+"""The explorer: an IMGEP driven by ask/tell (Algorithms 1 and 3), with a loop for environments it steps itself.
 
-Each block picks a module (learning progress), samples one goal in it, finds the archived episode whose encoding
-is nearest to the goal, runs ``n_explore`` noisy perturbations of its parameters, then ``n_exploit`` noise-free
-episodes with the nearest neighbour on the updated archive, and updates the chosen module's interest with what
-the last exploit episode reached. RPE is the same loop with no goal space: every episode is random.
+``ask(context)`` returns the next proposal (parameters, phase, goal, module); ``tell(outcome)`` records what the
+episodes reached, for all of the proposal or for its first episodes (the next ``ask`` then returns the rest).
+``run()`` is the loop over them for an environment the package steps, and ``replay(arrays)`` rebuilds the state
+after recorded episodes, so that a resumed run continues exactly as an uninterrupted one.
+
+After a random bootstrap, one of two schedules (spec section 3):
+
+- ``block`` (simulation): each block picks a module by learning progress, samples one goal, finds the archived
+  episode nearest to it, runs ``n_explore`` noisy perturbations of its parameters together, then ``n_exploit``
+  noise-free episodes with the nearest neighbour on the updated archive, and updates the module's interest with
+  what the last exploit episode reached.
+- ``episode`` (robot): each episode is random with probability ``random_episodes``; otherwise a module is chosen
+  by learning progress, and the episode exploits (no noise, and updates the interest) with probability
+  ``exploit_probability`` or when the module's interest is 0, and explores otherwise.
+
+With ``contextual`` (episode schedule only) the nearest-neighbour key is [context encoding, outcome encoding] and
+the query is [current context encoding, goal]. RPE is the bootstrap alone: every episode is random.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, replace
 
 import numpy as np
 
-from imgep.envs.arm2balls import Arm2Balls, Outcome, repeat_outcome
+from imgep.envs.base import Environment, Outcome
+from imgep.errors import ImgepError, check_settings
 from imgep.goalspaces import GoalSpace
 from imgep.history import History
 from imgep.metapolicy import NearestNeighbourPolicy
 from imgep.sampling import ModuleChooser
+
+SCHEDULES = ("block", "episode")
+PHASES = {"block": ("bootstrap", "explore", "exploit"), "episode": ("bootstrap", "explore", "exploit", "random")}
+PROGRESS_EVERY = 1000  # episodes between progress reports
+_NOTHING = object()
 
 
 @dataclass(frozen=True)
@@ -34,93 +53,282 @@ class ExploreConfig:
     interest_window: int = 1000
     interest_init: float = 1e-5
     competence_max: float = 2.0
-    chunk: int = 4096  # random episodes rolled out per batch
+    chunk: int = 4096  # random episodes proposed at once
+    schedule: str = "block"
+    random_episodes: float = 0.1  # episode schedule: probability of a random episode after the bootstrap
+    exploit_probability: float = 0.2  # episode schedule
+    contextual: bool = False  # nearest neighbour on [context, outcome] (episode schedule)
 
     def __post_init__(self) -> None:
-        checks = {
-            "episodes": self.episodes > 0,
-            "bootstrap": 0 <= self.bootstrap <= self.episodes,
-            "noise": self.noise >= 0,
-            "n_explore": self.n_explore >= 0,
-            "n_exploit": self.n_exploit >= 0 and self.n_explore + self.n_exploit > 0,
-            "module_epsilon": 0 <= self.module_epsilon <= 1,
-            "interest_window": self.interest_window > 0,
-            "chunk": self.chunk > 0,
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f"invalid {name}: {getattr(self, name)!r}")
+        check_settings(
+            {
+                "episodes": (self.episodes > 0, "must be a positive integer"),
+                "bootstrap": (0 <= self.bootstrap <= self.episodes, f"must lie in [0, episodes = {self.episodes}]"),
+                "noise": (self.noise >= 0, "must be >= 0"),
+                "n_explore": (self.n_explore >= 0, "must be >= 0"),
+                "n_exploit": (self.n_exploit >= 0 and self.n_explore + self.n_exploit > 0,
+                              f"must be >= 0, and > 0 with n_explore = {self.n_explore}"),
+                "module_epsilon": (0 <= self.module_epsilon <= 1, "must lie in [0, 1]"),
+                "interest_window": (self.interest_window > 0, "must be a positive integer"),
+                "chunk": (self.chunk > 0, "must be a positive integer"),
+                "schedule": (self.schedule in SCHEDULES, f"choose one of {', '.join(SCHEDULES)}"),
+                "random_episodes": (0 <= self.random_episodes <= 1, "must lie in [0, 1]"),
+                "exploit_probability": (0 <= self.exploit_probability <= 1, "must lie in [0, 1]"),
+                "contextual": (not self.contextual or self.schedule == "episode", "needs the episode schedule"),
+            },
+            self,
+        )  # fmt: skip
 
 
-class EpisodeSource:
-    """Runs episodes in order, handing episode i the i-th distractor walk of one seeded stream.
+@dataclass(frozen=True)
+class Proposal:
+    """k episodes the explorer asks for, all with the same labels."""
 
-    Walks are drawn ahead in fixed chunks, so an episode's distractor depends only on the seed and its index,
-    never on how the explorer batches its rollouts.
-    """
+    params: np.ndarray  # (k, P)
+    phase: str
+    goal: np.ndarray | None = None  # (d,) in the module's dimensions ``dims`` of the goal space
+    dims: tuple[int, ...] = ()
+    module: int = -1
+    repeats: int | None = None  # the archived episode whose parameters these exactly are (for Environment.rerun)
+    context: Outcome | None = None  # the context it was proposed in (one row), contextual runs only
+    context_code: np.ndarray | None = None  # (C,)
 
-    def __init__(self, env: Arm2Balls, rng: np.random.Generator, chunk: int = 1024) -> None:
-        self.env, self.rng, self.chunk = env, rng, chunk
-        self._paths = np.empty((0, env.n_steps, 2))
-        self._next = 0
+    def __len__(self) -> int:
+        return len(self.params)
 
-    def rollout(self, params: np.ndarray) -> Outcome:
-        return self.env.rollout(params, distractor=self._take(len(params)))
+    def rest(self, k: int) -> Proposal:
+        """The proposal without its first k episodes."""
+        return replace(self, params=self.params[k:])
 
-    def repeat(self, previous: Outcome) -> Outcome:
-        """Re-run the parameters behind ``previous``, reusing their arm/ball outcome (see Arm2Balls)."""
-        return repeat_outcome(previous, self._take(len(previous)))
 
-    def _take(self, n: int) -> np.ndarray:
-        if self._next + n > len(self._paths):
-            n_chunks = -(-(self._next + n - len(self._paths)) // self.chunk)
-            fresh = [self.env.distractor_paths(self.chunk, self.rng) for _ in range(n_chunks)]
-            self._paths = np.concatenate([self._paths[self._next :], *fresh])
-            self._next = 0
-        out = self._paths[self._next : self._next + n]
-        self._next += n
-        return out
+class ResumeError(ImgepError):
+    """Recorded episodes that this explorer (seed, settings, goal space) would not have proposed."""
 
 
 class Explorer:
-    """One run: ``run()`` fills and returns a History of ``config.episodes`` episodes."""
+    """One run of ``config.episodes`` episodes on ``env`` (its declared fields; ``run`` also steps it)."""
 
-    def __init__(self, env: Arm2Balls, goal_space: GoalSpace | None, config: ExploreConfig, seed: int) -> None:
-        self.env, self.goal_space, self.config = env, goal_space, config
-        policy_seq, env_seq, model_seq = np.random.SeedSequence(seed).spawn(3)
-        self.rng, env_rng = np.random.default_rng(policy_seq), np.random.default_rng(env_seq)
+    def __init__(self, env: Environment, goal_space: GoalSpace | None, config: ExploreConfig, seed: int) -> None:
+        self.env, self.goal_space, self.config, self.seed = env, goal_space, config, seed
+        policy_seq, self.env_seed, model_seq = np.random.SeedSequence(seed).spawn(3)
+        self.rng = np.random.default_rng(policy_seq)
         self.model_seed = int(model_seq.generate_state(1)[0])  # seeds a goal space trained during the run
-        self.source = EpisodeSource(env, env_rng)
         dim = goal_space.dim if goal_space is not None else 0
-        self.history = History(config.episodes, env.n_params, dim)
-        self.policy = NearestNeighbourPolicy(
-            capacity=config.episodes, n_params=env.n_params, dim=dim, noise=config.noise
+        self.context_dim = goal_space.context_dim() if goal_space is not None and config.contextual else 0
+        self.phases = PHASES[config.schedule]
+        self.history = History(
+            config.episodes,
+            env.n_params,
+            dim,
+            outcome_fields=env.outcome_fields,
+            phases=self.phases,
+            context_fields=env.context_fields,
+            context_dim=self.context_dim,
         )
+        self.policy = NearestNeighbourPolicy(capacity=config.episodes, n_params=env.n_params,
+                                             dim=self.context_dim + dim, noise=config.noise)  # fmt: skip
         self.timings = {"rollout": 0.0, "encode": 0.0, "nearest": 0.0}
         self.chooser: ModuleChooser | None = None  # built once the goal space's modules are known
+        self._steps = self._schedule()
+        self._pending: Proposal | None = None
+        self._parts: list[np.ndarray | None] = []  # codes told so far for the pending proposal
+        self._result: object = _NOTHING  # codes of the last completed proposal, not yet given to the schedule
+        self._context: Outcome | None = None
 
+    @property
+    def done(self) -> bool:
+        return self.history.size >= self.config.episodes
+
+    # ------------------------------------------------------------------------------------------------------
+    # ask / tell
+    # ------------------------------------------------------------------------------------------------------
+    def ask(self, context: Outcome | None = None) -> Proposal:
+        """The next proposal; ``context`` (one row) is the world before it, needed by contextual runs."""
+        if self.done:
+            raise RuntimeError(f"the budget of {self.config.episodes} episodes is spent")
+        if self._pending is None:
+            if self.config.contextual and context is None:
+                raise ValueError("a contextual explorer needs the current context to propose an episode")
+            self._context = context
+            result, self._result = self._result, _NOTHING
+            self._pending = next(self._steps) if result is _NOTHING else self._steps.send(result)
+        return self._pending
+
+    def tell(self, outcome: Outcome, codes: np.ndarray | None = None) -> None:
+        """Record the outcomes of the first k = len(outcome) episodes of the pending proposal.
+
+        ``codes`` (k, G) are their encodings when already known (a replayed log); otherwise they are computed.
+        """
+        p = self._pending
+        if p is None or not 0 < len(outcome) <= len(p):
+            raise ValueError(f"tell: {len(outcome)} outcomes for a pending proposal of {len(p) if p else 0}")
+        k = len(outcome)
+        fitted = self.goal_space is not None and self.goal_space.fitted
+        if not fitted:
+            codes = None
+        elif codes is None:
+            started = time.perf_counter()
+            codes = self.goal_space.encode(outcome)
+            self.timings["encode"] += time.perf_counter() - started
+        self.history.record(p.params[:k], outcome, codes, phase=p.phase, goal=p.goal, dims=p.dims, module=p.module,
+                            context_code=p.context_code)  # fmt: skip
+        if codes is not None:
+            self.policy.add(p.params[:k], self._key(codes, p.context_code))
+        self._parts.append(codes)
+        if k < len(p):
+            self._pending = p.rest(k)
+            return
+        parts, self._parts, self._pending = self._parts, [], None
+        self._result = None if parts[0] is None else np.concatenate(parts)
+        if self.done:  # the schedule takes in the last result (the final interest update), then ends
+            try:
+                self._steps.send(self._result)
+            except StopIteration:
+                return
+            raise RuntimeError("the schedule proposed episodes beyond the budget")
+
+    # ------------------------------------------------------------------------------------------------------
+    # the loop and the replay
+    # ------------------------------------------------------------------------------------------------------
     def run(self, progress: Callable[[int], None] | None = None) -> History:
-        """Run the whole budget; ``progress(n_done)`` is called now and then with the episode count."""
-        cfg = self.config
-        n_random = cfg.episodes if self.goal_space is None else cfg.bootstrap
-        for start in range(0, n_random, cfg.chunk):
-            self._run_batch(self._uniform(min(cfg.chunk, n_random - start)), phase="bootstrap")
-            if progress:
-                progress(self.history.size)
-        if self.goal_space is not None:
-            if not self.goal_space.fitted:
-                self._fit_on_bootstrap()
-            self.goal_space.start(self.history.encoding[: self.history.size])
-            self.chooser = self._make_chooser()
-        blocks = 0
-        while self.history.size < cfg.episodes:
-            self._run_block()
-            blocks += 1
-            if progress and blocks % 200 == 0:
-                progress(self.history.size)
+        """Step ``env`` through the rest of the budget; ``progress(n_done)`` is called now and then."""
+        env = self.env
+        done = self.history.outcome(slice(0, self.history.size)) if self.history.size else None
+        env.seed(self.env_seed, after=done)
+        reported = self.history.size
+        while not self.done:
+            p = self.ask(env.context() if self.config.contextual else None)
+            started = time.perf_counter()
+            if p.repeats is None:
+                outcome = env.rollout(p.params)
+            else:
+                outcome = env.rerun(p.params, self.history.outcome(slice(p.repeats, p.repeats + 1)))
+            self.timings["rollout"] += time.perf_counter() - started
+            self.tell(outcome)
+            if progress and (p.phase == "bootstrap" or self.history.size - reported >= PROGRESS_EVERY):
+                reported = self.history.size
+                progress(reported)
         if progress:
             progress(self.history.size)
         return self.history
+
+    def replay(self, arrays: dict[str, np.ndarray]) -> None:
+        """Rebuild the state after recorded episodes (history arrays) by passing them through ask and tell.
+
+        Each recorded episode must be what this explorer proposes at that point (same seed, settings and goal
+        space); the first one that is not raises ResumeError naming it.
+        """
+        n = len(arrays["params"])
+        if n > self.config.episodes:
+            raise ResumeError(f"{n} recorded episodes exceed the budget of {self.config.episodes}")
+        fields = [f.name for f in (*self.env.outcome_fields, *self.env.context_fields)]
+        outcomes = Outcome({name: arrays[name] for name in fields})
+        contexts = Outcome({f.name: arrays[f.name] for f in self.env.context_fields})
+        while self.history.size < n:
+            i = self.history.size
+            p = self.ask(contexts.take(slice(i, i + 1)) if self.config.contextual else None)
+            rows = slice(i, i + min(len(p), n - i))
+            k = rows.stop - i
+            phases = [self.phases[c] for c in arrays["phase"][rows]]
+            if not np.array_equal(p.params[:k], arrays["params"][rows]) or set(phases) != {p.phase}:
+                raise ResumeError(f"episode {i}: the recorded {phases[0]} episode is not what seed {self.seed} with "
+                                  f"these settings proposes ({p.phase}); it was recorded by another run")  # fmt: skip
+            self.tell(outcomes.take(rows), codes=arrays["encoding"][rows])
+
+    # ------------------------------------------------------------------------------------------------------
+    # the schedules: generators of proposals, each receiving the codes its last proposal reached
+    # ------------------------------------------------------------------------------------------------------
+    def _schedule(self) -> Iterator[Proposal]:
+        cfg = self.config
+        n_random = cfg.episodes if self.goal_space is None else cfg.bootstrap
+        batch = 1 if cfg.contextual else cfg.chunk  # each contextual episode has its own context
+        while self.history.size < n_random:
+            yield self._propose(self._uniform(min(batch, n_random - self.history.size)), "bootstrap")
+        if self.goal_space is None:
+            return
+        if not self.goal_space.fitted:
+            self._fit_on_bootstrap()
+        self.goal_space.start(self.history.encoding[: self.history.size])
+        self.chooser = self._make_chooser()
+        yield from self._blocks() if cfg.schedule == "block" else self._episodes()
+
+    def _blocks(self) -> Iterator[Proposal]:
+        cfg = self.config
+        while self.history.size < cfg.episodes:
+            m = self.chooser.choose(self.rng)
+            module = self.goal_space.modules[m]
+            goal = module.sampler.sample(self.rng)
+            labels = {"goal": goal, "dims": module.dims, "module": m}
+            left = cfg.episodes - self.history.size
+            n_explore = min(cfg.n_explore, left)
+            best = self._nearest(goal, module.dims)
+            codes = None
+            if n_explore:
+                params = self._uniform(n_explore) if best is None else self.policy.perturb(best[0], n_explore, self.rng)
+                start = self.policy.size
+                codes = yield Proposal(params, "explore", **labels)
+                best = self._nearest(goal, module.dims, start, best)
+            n_exploit = min(cfg.n_exploit, left - n_explore)
+            for i in range(n_exploit):
+                if best is None:
+                    codes = yield Proposal(self._uniform(1), "exploit", **labels)
+                else:
+                    params = self.policy.params[best[0]][None].copy()
+                    codes = yield Proposal(params, "exploit", repeats=best[0], **labels)
+                if i + 1 < n_exploit:
+                    best = self._nearest(goal, module.dims, self.policy.size - 1, best)
+            # competence is judged on the last exploit episode, or on the block's best attempt if it had none
+            reached = codes[-1] if n_exploit else None if best is None else self.history.encoding[best[0]]
+            if reached is not None:
+                self.chooser.update(m, goal, reached[list(module.dims)])
+
+    def _episodes(self) -> Iterator[Proposal]:
+        cfg, c = self.config, self.context_dim
+        while self.history.size < cfg.episodes:
+            if self.rng.random() < cfg.random_episodes:
+                yield self._propose(self._uniform(1), "random")
+                continue
+            m = self.chooser.choose(self.rng)
+            exploit = self.rng.random() < cfg.exploit_probability or self.chooser.interest[m] == 0
+            module = self.goal_space.modules[m]
+            goal = module.sampler.sample(self.rng)
+            context, context_code = self._current_context()
+            key_dims = tuple(range(c)) + tuple(c + d for d in module.dims)
+            query = goal if context_code is None else np.concatenate([context_code, goal])
+            best = self._nearest(query, key_dims)
+            repeats = None
+            if best is None:
+                params = self._uniform(1)
+            elif exploit:
+                params = self.policy.params[best[0]][None].copy()
+                repeats = None if cfg.contextual else best[0]  # another context makes it a new episode
+            else:
+                params = self.policy.perturb(best[0], 1, self.rng)
+            codes = yield Proposal(params, "exploit" if exploit else "explore", goal, module.dims, m, repeats,
+                                   context, context_code)  # fmt: skip
+            if exploit:
+                self.chooser.update(m, goal, codes[-1][list(module.dims)])
+
+    # ------------------------------------------------------------------------------------------------------
+    # pieces
+    # ------------------------------------------------------------------------------------------------------
+    def _propose(self, params: np.ndarray, phase: str) -> Proposal:
+        context, context_code = self._current_context()
+        return Proposal(params, phase, context=context, context_code=context_code)
+
+    def _current_context(self) -> tuple[Outcome | None, np.ndarray | None]:
+        """The context given to ``ask`` and, once the goal space can encode it, its encoding (C,)."""
+        if not self.config.contextual:
+            return None, None
+        fitted = self.goal_space is not None and self.goal_space.fitted
+        code = self.goal_space.encode_context(self._context)[0] if fitted else None
+        return self._context, code
+
+    def _key(self, codes: np.ndarray, context_codes: np.ndarray | None) -> np.ndarray:
+        """Nearest-neighbour keys (k, C + G): the encodings, after the context encodings when contextual."""
+        if not self.context_dim:
+            return codes
+        return np.hstack([np.broadcast_to(context_codes, (len(codes), self.context_dim)), codes])
 
     def _make_chooser(self) -> ModuleChooser:
         cfg, modules = self.config, self.goal_space.modules
@@ -141,57 +349,14 @@ class Explorer:
         self.goal_space.fit(outcome, seed=self.model_seed)
         codes = self.goal_space.encode(outcome)
         self.history.encoding[rows] = codes
-        self.policy.add(self.history.params[rows], codes)
+        context_codes = None
+        if self.context_dim:
+            contexts = Outcome({k: v[rows] for k, v in self.history.contexts.items()})
+            context_codes = self.history.context_encoding[rows] = self.goal_space.encode_context(contexts)
+        self.policy.add(self.history.params[rows], self._key(codes, context_codes))
 
     def _uniform(self, n: int) -> np.ndarray:
         return self.rng.uniform(-1.0, 1.0, (n, self.env.n_params))
-
-    def _run_batch(self, params: np.ndarray, repeats: int | None = None, **labels) -> np.ndarray | None:
-        """Run and record ``params``; ``repeats`` names the archived episode they are an exact copy of.
-        Returns the encodings (k, G), or None while there is no goal space to encode in."""
-        started = time.perf_counter()
-        if repeats is not None and self.env.deterministic_arm:
-            outcome = self.source.repeat(self.history.outcome(slice(repeats, repeats + 1)))
-        else:
-            outcome = self.source.rollout(params)
-        self.timings["rollout"] += time.perf_counter() - started
-        codes = None
-        if self.goal_space is not None and self.goal_space.fitted:
-            started = time.perf_counter()
-            codes = self.goal_space.encode(outcome)
-            self.timings["encode"] += time.perf_counter() - started
-        self.history.record(params, outcome, codes, **labels)
-        if codes is not None:
-            self.policy.add(params, codes)
-        return codes
-
-    def _run_block(self) -> None:
-        cfg = self.config
-        m = self.chooser.choose(self.rng)
-        module = self.goal_space.modules[m]
-        goal = module.sampler.sample(self.rng)
-        labels = {"goal": goal, "dims": module.dims, "module": m}
-        left = cfg.episodes - self.history.size
-        n_explore = min(cfg.n_explore, left)
-        best = self._nearest(goal, module.dims)
-        if n_explore:
-            params = self._uniform(n_explore) if best is None else self.policy.perturb(best[0], n_explore, self.rng)
-            start = self.policy.size
-            codes = self._run_batch(params, phase="explore", **labels)
-            best = self._nearest(goal, module.dims, start, best)
-        n_exploit = min(cfg.n_exploit, left - n_explore)
-        for i in range(n_exploit):
-            if best is None:
-                codes = self._run_batch(self._uniform(1), phase="exploit", **labels)
-            else:
-                params = self.policy.params[best[0]][None]
-                codes = self._run_batch(params, repeats=best[0], phase="exploit", **labels)
-            if i + 1 < n_exploit:
-                best = self._nearest(goal, module.dims, self.policy.size - 1, best)
-        # competence is judged on the last exploit episode, or on the block's best attempt if it had none
-        reached = codes[-1] if n_exploit else None if best is None else self.history.encoding[best[0]]
-        if reached is not None:
-            self.chooser.update(m, goal, reached[list(module.dims)])
 
     def _nearest(
         self, goal: np.ndarray, dims: tuple[int, ...], start: int = 0, best: tuple[int, float] | None = None

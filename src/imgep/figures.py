@@ -18,7 +18,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from imgep.history import atomic_write
+from imgep.fileio import atomic_write
 
 # seaborn "colorblind" palette, hard-coded so that plotting does not import seaborn (which imports pyplot);
 # its grey (#949494) is kept for unknown algorithms, its pale pink and yellow are left out.

@@ -14,7 +14,8 @@ from typing import Protocol
 
 import numpy as np
 
-from imgep.envs.arm2balls import Outcome
+from imgep.envs.base import Environment, Outcome
+from imgep.errors import SettingError
 from imgep.sampling import ClippedNormal, GoalSampler, KernelDensity, UniformBox
 
 
@@ -45,6 +46,14 @@ class GoalSpace(Protocol):
         """Learn the space from the bootstrap outcomes (only called when not ``fitted``)."""
         ...
 
+    def encode_context(self, context: Outcome) -> np.ndarray:
+        """(N,) contexts -> (N, C) context encodings (the contextual nearest neighbour's key prefix)."""
+        ...
+
+    def context_dim(self) -> int:
+        """C, the width of ``encode_context``."""
+        ...
+
     def start(self, codes: np.ndarray) -> None:
         """Exploration starts; ``codes`` (n, dim) are the encodings archived so far."""
         ...
@@ -55,26 +64,48 @@ class GoalSpace(Protocol):
 
 
 class EngineeredGoalSpace:
-    """The hand-designed goal space of RGE-EFR / MGE-EFR: s = (d_x, d_y, b_x, b_y) at the end of the episode."""
-
-    labels = ("distractor_x", "distractor_y", "ball_x", "ball_y")
-
-    def __init__(self, *, modular: bool = False, low: float = -1.0, high: float = 1.0) -> None:
-        self.name = "efr-modular" if modular else "efr-flat"
-        self.dim = 4
-        self.low, self.high = low, high
-        if modular:
-            self.modules = (
-                Module("distractor", (0, 1), UniformBox(2, low, high)),
-                Module("ball", (2, 3), UniformBox(2, low, high)),
-            )
-        else:
-            self.modules = (Module("distractor+ball", (0, 1, 2, 3), UniformBox(4, low, high)),)
+    """The hand-designed goal space of RGE-EFR / MGE-EFR: the environment's engineered outcome fields, concatenated
+    (Arm-2-Balls: s = (d_x, d_y, b_x, b_y) at the end of the episode). ``modular`` makes each of the environment's
+    goal modules a module of its own; goals are uniform in each module's box."""
 
     fitted = True
 
+    def __init__(self, env: Environment, *, modular: bool = False) -> None:
+        self.env, self.fields, self.labels, dims, names = env, [], [], [], []
+        shapes = {f.name: f.shape for f in env.outcome_fields}
+        for module in env.engineered:
+            start = len(self.labels)
+            for name in module.fields:
+                size = int(np.prod(shapes[name]))
+                self.fields.append(name)
+                self.labels.extend(f"{name}_{'xyzw'[i] if size <= 4 else i}" for i in range(size))
+            dims.append(tuple(range(start, len(self.labels))))
+            names.append(module.name)
+        self.dim = len(self.labels)
+        self.name = "efr-modular" if modular else "efr-flat"
+        if modular:
+            self.modules = tuple(
+                Module(m.name, d, UniformBox(len(d), m.low, m.high)) for m, d in zip(env.engineered, dims, strict=True)
+            )
+        else:
+            lows = [m.low for m, d in zip(env.engineered, dims, strict=True) for _ in d]
+            highs = [m.high for m, d in zip(env.engineered, dims, strict=True) for _ in d]
+            same = len(set(lows)) == len(set(highs)) == 1
+            low, high = (lows[0], highs[0]) if same else (np.array(lows), np.array(highs))
+            self.modules = (Module("+".join(names), tuple(range(self.dim)), UniformBox(self.dim, low, high)),)
+
     def encode(self, outcome: Outcome) -> np.ndarray:
-        return np.concatenate((outcome.distractor, outcome.ball), axis=1)
+        return np.concatenate([getattr(outcome, name).reshape(len(outcome), -1) for name in self.fields], axis=1)
+
+    def encode_context(self, context: Outcome) -> np.ndarray:
+        """The context's float fields, concatenated: (N, C); C = 0 for an environment with a constant start."""
+        floats = [f.name for f in self.env.context_fields if np.dtype(f.dtype).kind == "f"]
+        if not floats:
+            return np.empty((len(context), 0))
+        return np.concatenate([getattr(context, name).reshape(len(context), -1) for name in floats], axis=1)
+
+    def context_dim(self) -> int:
+        return sum(int(np.prod(f.shape)) for f in self.env.context_fields if np.dtype(f.dtype).kind == "f")
 
     def fit(self, outcome: Outcome, *, seed: int) -> None:
         raise TypeError("the engineered goal space is not learned")
@@ -104,7 +135,7 @@ class LearnedGoalSpace:
 
     def __init__(
         self,
-        env,
+        env: Environment,
         model=None,
         *,
         modular: bool = False,
@@ -114,7 +145,7 @@ class LearnedGoalSpace:
         name: str = "vae",
     ) -> None:
         if sampler not in ("normal", "kde"):
-            raise ValueError(f"unknown goal sampler {sampler!r}; choose normal or kde")
+            raise SettingError("goal_sampler", sampler, "choose normal or kde")
         self.env, self.modular, self.sampler_kind, self.bound = env, modular, sampler, bound
         self.train_config, self.name = train_config, name
         self.model = None
@@ -149,6 +180,22 @@ class LearnedGoalSpace:
         codes = self.model.encode(images)
         self.timings["encode"] += time.perf_counter() - started
         return codes[:, self.latent_order] if self.modular else codes
+
+    def encode_context(self, context: Outcome) -> np.ndarray:
+        """μ of the context's image field (N, dim); an environment whose context has no image cannot use it."""
+        field = self._context_image()
+        return self.model.encode(getattr(context, field)) if len(context) else np.empty((0, self.dim))
+
+    def context_dim(self) -> int:
+        self._context_image()
+        return self.dim
+
+    def _context_image(self) -> str:
+        images = [f.name for f in self.env.context_fields if f.dtype == "uint8" and len(f.shape) == 3]
+        if not images:
+            raise SettingError("contextual", True, f"a learned goal space encodes context images, and the context "
+                               f"of {self.env.name} has none")  # fmt: skip
+        return images[0]
 
     def start(self, codes: np.ndarray) -> None:
         """Exploration begins with these encodings (n, dim): the moment a KDE goal sampler is fitted."""
@@ -191,4 +238,4 @@ def _fit_kde(codes: np.ndarray, bound: float, module: str) -> KernelDensity:
     try:
         return KernelDensity(codes, bound)
     except np.linalg.LinAlgError:
-        raise ValueError(f"kde goal sampler: the encodings of module '{module}' are degenerate") from None
+        raise SettingError("goal_sampler", "kde", f"the encodings of module '{module}' are degenerate") from None

@@ -10,13 +10,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from imgep.history import atomic_write
+from imgep.errors import ImgepError
+from imgep.fileio import atomic_write
 
 PARAMETERS_TAG = "parameters"
 TIMEOUT_S = 1800
 
 
-class NotebookError(RuntimeError):
+class NotebookError(ImgepError):
     """A notebook that could not be read or failed while running; the message names it."""
 
 

@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from imgep.history import atomic_write, read_document
+from imgep.errors import ImgepError
+from imgep.fileio import atomic_write, read_document
 from imgep.metrics import reachable_ratio
 
 TESTS = {
@@ -38,7 +39,7 @@ TESTS = {
 CLAIM_KEYS = {"id", "text", "section", "paper", "test", "evidence"}
 
 
-class ClaimsError(ValueError):
+class ClaimsError(ImgepError):
     """A claims file that cannot be evaluated; the message names the file and the claim."""
 
 

@@ -12,22 +12,16 @@ from pathlib import Path
 
 import numpy as np
 
-from imgep.history import RunFormatError, file_sha256, load_run, read_document, write_json
+from imgep.errors import ImgepError
+from imgep.fileio import file_sha256, read_document, write_json
+from imgep.formats.manifest import load_manifest
+from imgep.formats.run import RunFormatError, load_run
 
 RESULTS_FORMAT = 1
 
 
-class ResultsError(ValueError):
-    """A manifest or results file that cannot be used; the message names the file."""
-
-
-def load_manifest(path: Path) -> dict:
-    path = Path(path)
-    manifest = read_document(path, json.loads, ResultsError, "no campaign manifest (run the campaign first)",
-                             "not a readable campaign manifest")  # fmt: skip
-    if not isinstance(manifest, dict) or "runs" not in manifest or "name" not in manifest:
-        raise ResultsError(f"{path}: not a campaign manifest (no 'runs')")
-    return manifest
+class ResultsError(ImgepError):
+    """A results file that cannot be used, or runs that no longer match their manifest; names the file."""
 
 
 def aggregate(manifest_path: Path) -> dict:

@@ -25,14 +25,15 @@ class GoalSampler(Protocol):
 class UniformBox:
     """Goals uniform in [low, high]^dim (explauto's RandomInterest)."""
 
-    def __init__(self, dim: int, low: float = -1.0, high: float = 1.0) -> None:
-        self.dim, self.low, self.high = dim, low, high
+    def __init__(self, dim: int, low: float | np.ndarray = -1.0, high: float | np.ndarray = 1.0) -> None:
+        self.dim, self.low, self.high = dim, low, high  # scalars, or (dim,) bounds per dimension
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         return rng.uniform(self.low, self.high, self.dim)
 
     def describe(self) -> dict:
-        return {"kind": "uniform", "dim": self.dim, "low": self.low, "high": self.high}
+        return {"kind": "uniform", "dim": self.dim, "low": np.asarray(self.low).tolist(),
+                "high": np.asarray(self.high).tolist()}  # fmt: skip
 
 
 class ClippedNormal:

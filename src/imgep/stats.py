@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy import stats as sps
 
-from imgep.history import atomic_write
+from imgep.fileio import atomic_write
 
 COLUMNS = (
     "a",

@@ -15,8 +15,7 @@ Training is deterministic: one ``torch.Generator`` seeded by the seed drives the
 the reparameterisation noise, with deterministic algorithms and a recorded thread count.  By default the decoder's
 output bias starts at the logit of the data's mean colour (see ``VAEConfig.output_bias_init``).
 
-A trained model is saved as one self-describing ``.npz`` (float32 weights under ``w/<state-dict key>`` plus a JSON
-``meta`` entry); no pickles are written or read.
+A trained model is saved and loaded by ``imgep.formats.model`` (one self-describing ``.npz``, no pickles).
 """
 
 from __future__ import annotations
@@ -28,11 +27,9 @@ import json
 import math
 import os
 import time
-import zipfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from functools import cached_property
-from pathlib import Path
 
 import numpy as np
 import torch
@@ -40,50 +37,18 @@ import torch.nn.functional as F
 import torch.utils.deterministic
 from torch import nn
 
-from imgep.datasets import fingerprint_images
 from imgep.diagnostics import reconstruction_quality
-from imgep.envs.render import render_observations
-from imgep.history import atomic_write
+from imgep.formats.dataset import fingerprint_images
 
-__all__ = [
-    "ARCHITECTURES",
-    "FORMAT_NAME",
-    "FORMAT_VERSION",
-    "PRESETS",
-    "Architecture",
-    "ConvVAE",
-    "ModelFormatError",
-    "TrainedVAE",
-    "VAEConfig",
-    "anneal_factor",
-    "bench_encode",
-    "bench_training",
-    "build_network",
-    "capacity_target",
-    "check_image_batch",
-    "default_threads",
-    "fingerprint_images",
-    "kl_divergence",
-    "load_vae",
-    "preset",
-    "sample_training_images",
-    "save_vae",
-    "train_vae",
-]
+__all__ = ["ARCHITECTURES", "PRESETS", "Architecture", "ConvVAE", "TrainedVAE", "VAEConfig", "anneal_factor",
+           "build_network", "capacity_target", "check_image_batch", "default_threads", "kl_divergence", "preset",
+           "train_vae", "weights_fingerprint"]  # fmt: skip
 
-FORMAT_NAME = "imgep-vae"
-FORMAT_VERSION = 1
 ARCHITECTURES = ("cnn",)
-_WEIGHT_PREFIX = "w/"
-_META_KEY = "meta"
 _ENCODE_BATCH = 1024
 _SMALL_BATCH = 16  # batches up to this size are encoded on one thread
 _QUALITY_IMAGES = 1000  # training images on which the recorded reconstruction quality is measured
 _HIDDEN, _FEATURES, _MAPS = 256, 32, 4  # MLP width; conv channels; side of the smallest feature map
-
-
-class ModelFormatError(ValueError):
-    """A model file that is missing, unreadable, foreign or inconsistent with its recorded architecture."""
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -99,10 +64,6 @@ def _is_real(value: object) -> bool:
         and not isinstance(value, bool)
         and math.isfinite(value)
     )
-
-
-def _one_line(text: str) -> str:
-    return " ".join(text.split())
 
 
 def _dataclass_from_dict(cls: type, data: object, what: str):
@@ -284,14 +245,14 @@ def build_network(architecture: Architecture, generator: torch.Generator | None 
 
     The modules are built on the meta device, so building never draws from torch's global generator.
     """
-    net = _meta_network(architecture).to_empty(device="cpu")
+    net = meta_network(architecture).to_empty(device="cpu")
     if generator is not None:
         _init_weights(net, generator)
     # channels_last makes oneDNN skip layout reorders around every convolution (~15% faster training on CPU)
     return net.to(memory_format=torch.channels_last)
 
 
-def _meta_network(architecture: Architecture) -> ConvVAE:
+def meta_network(architecture: Architecture) -> ConvVAE:
     """The network on the meta device: shapes without storage."""
     with torch.device("meta"):
         return ConvVAE(architecture)
@@ -330,12 +291,6 @@ def check_image_batch(images: object, expected_size: int = 64, channels: int = 3
     if images.ndim != 4 or images.shape[1:] != (expected_size, expected_size, channels):
         raise ValueError(f"images: expected {expected}, got shape {images.shape}")
     return np.ascontiguousarray(images)
-
-
-def sample_training_images(n_images: int, *, seed: int) -> np.ndarray:
-    """Renders of ball and distractor positions uniform in [-1, 1]^4 (the "VAE" condition's data), (N, 64, 64, 3)."""
-    positions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n_images, 4))
-    return render_observations(positions[:, :2], positions[:, 2:])
 
 
 def _to_input(images: torch.Tensor) -> torch.Tensor:
@@ -394,7 +349,7 @@ class TrainedVAE:
     @cached_property
     def fingerprint(self) -> str:
         """sha256 hex of the weights (key, shape and float32 bytes of every tensor, in key order)."""
-        return _weights_fingerprint(self.state_arrays())
+        return weights_fingerprint(self.state_arrays())
 
     def state_arrays(self) -> dict[str, np.ndarray]:
         """The weights as C-contiguous float32 numpy arrays keyed like the state dict."""
@@ -402,10 +357,8 @@ class TrainedVAE:
         return {k: np.ascontiguousarray(v.detach().numpy(), dtype=np.float32) for k, v in state.items()}
 
     def describe(self) -> dict:
-        """JSON-able description: format, architecture, configuration, training metadata and fingerprint."""
+        """JSON-able description: architecture, configuration, training metadata and fingerprint."""
         return {
-            "format": FORMAT_NAME,
-            "version": FORMAT_VERSION,
             "architecture": self.architecture.to_dict(),
             "config": self.config.to_dict(),
             "training": json.loads(json.dumps(self.training)),  # a deep copy
@@ -457,7 +410,7 @@ def _single_thread() -> Iterator[None]:
         torch.set_num_threads(previous)
 
 
-def _weights_fingerprint(arrays: dict[str, np.ndarray]) -> str:
+def weights_fingerprint(arrays: dict[str, np.ndarray]) -> str:
     digest = hashlib.sha256()
     for key in sorted(arrays):
         arr = np.ascontiguousarray(arrays[key], dtype=np.float32)
@@ -618,136 +571,3 @@ def _train_step(
     loss.backward()
     optimiser.step()
     return loss.item(), rec.item(), kl.item()
-
-
-# ----------------------------------------------------------------------------------------------------------
-# the model file
-# ----------------------------------------------------------------------------------------------------------
-def save_vae(path: str | os.PathLike, model: TrainedVAE) -> str:
-    """Write ``model`` to one ``.npz`` file atomically; returns the model's fingerprint."""
-    arrays = model.state_arrays()
-    meta = {**model.describe(), "weights_sha256": _weights_fingerprint(arrays)}
-    meta.pop("fingerprint")
-    text = json.dumps(meta, allow_nan=False, sort_keys=True)
-    entries = {_META_KEY: np.array(text), **{_WEIGHT_PREFIX + k: v for k, v in arrays.items()}}
-    atomic_write(Path(path), lambda f: np.savez(f, **entries))
-    return meta["weights_sha256"]
-
-
-def load_vae(path: str | os.PathLike) -> TrainedVAE:
-    """Read a file written by :func:`save_vae`; raises ModelFormatError naming the path and the problem."""
-    path = Path(path)
-    if not path.is_file():
-        raise ModelFormatError(f"{path}: no such model file")
-    try:
-        meta, arrays = _read_entries(path)
-    except ModelFormatError:
-        raise
-    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as exc:
-        raise ModelFormatError(
-            _one_line(f"{path}: unreadable or corrupt model file ({type(exc).__name__}: {exc})")
-        ) from None
-    try:
-        return _model_from(meta, arrays)
-    except ModelFormatError as exc:
-        raise ModelFormatError(f"{path}: {exc}") from None
-
-
-def _read_entries(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
-    """The parsed meta entry and the weight arrays (keys without the ``w/`` prefix) of an npz file."""
-    loaded = np.load(path, allow_pickle=False)
-    if not isinstance(loaded, np.lib.npyio.NpzFile):
-        raise ModelFormatError(f"{path}: not an imgep VAE file (a bare .npy array, not an npz archive)")
-    with loaded as npz:
-        names = set(npz.files)
-        if _META_KEY not in names:
-            raise ModelFormatError(f"{path}: not an imgep VAE file (no '{_META_KEY}' entry)")
-        unexpected = sorted(n for n in names if n != _META_KEY and not n.startswith(_WEIGHT_PREFIX))
-        if unexpected:
-            raise ModelFormatError(f"{path}: unexpected entries {unexpected[:5]}")
-        meta = _parse_meta(path, npz[_META_KEY])
-        arrays = {n[len(_WEIGHT_PREFIX) :]: npz[n] for n in sorted(names) if n.startswith(_WEIGHT_PREFIX)}
-    return meta, arrays
-
-
-def _parse_meta(path: Path, entry: np.ndarray) -> dict:
-    if entry.dtype.kind != "U" or entry.shape != ():
-        raise ModelFormatError(f"{path}: 'meta' is not a JSON string (dtype {entry.dtype}, shape {entry.shape})")
-    try:
-        meta = json.loads(str(entry))
-    except json.JSONDecodeError as exc:
-        raise ModelFormatError(f"{path}: 'meta' is not valid JSON ({exc})") from None
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
-        found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
-        raise ModelFormatError(f"{path}: not an imgep VAE file (format {found!r}, expected {FORMAT_NAME!r})")
-    if meta.get("version") != FORMAT_VERSION:
-        raise ModelFormatError(
-            f"{path}: unsupported {FORMAT_NAME} version {meta.get('version')!r}, expected {FORMAT_VERSION}"
-        )
-    return meta
-
-
-def _model_from(meta: dict, arrays: dict[str, np.ndarray]) -> TrainedVAE:
-    """Rebuild the recorded architecture and load weights that must match it exactly."""
-    try:
-        arch = Architecture.from_dict(meta.get("architecture"))
-        config = VAEConfig.from_dict(meta.get("config"))
-    except ValueError as exc:
-        raise ModelFormatError(str(exc)) from None
-    _check_weights(arch, _meta_network(arch).state_dict(), arrays)
-    if config.network() != arch:
-        raise ModelFormatError(
-            f"config (architecture {config.architecture!r}, latents {config.latents}) "
-            f"does not match the recorded architecture {arch.to_dict()}"
-        )
-    found = _weights_fingerprint(arrays)
-    if found != meta.get("weights_sha256"):
-        raise ModelFormatError(
-            f"weights sha256 {found[:12]}... does not match the recorded {str(meta.get('weights_sha256'))[:12]}..."
-        )
-    net = build_network(arch)
-    with torch.no_grad():
-        for key, tensor in net.state_dict().items():
-            tensor.copy_(torch.from_numpy(arrays[key]))
-    training = meta.get("training")
-    if not isinstance(training, dict):
-        raise ModelFormatError("'training' metadata missing or not an object")
-    return TrainedVAE(net, config, training)
-
-
-def _check_weights(arch: Architecture, expected: dict[str, torch.Tensor], arrays: dict[str, np.ndarray]) -> None:
-    what = f"architecture {arch.name!r} with {arch.latents} latents"
-    missing, extra = sorted(set(expected) - set(arrays)), sorted(set(arrays) - set(expected))
-    if missing or extra:
-        raise ModelFormatError(f"weights do not match {what}: missing {missing[:5]}, unexpected {extra[:5]}")
-    for key, tensor in expected.items():
-        arr = arrays[key]
-        if arr.shape != tuple(tensor.shape):
-            raise ModelFormatError(
-                f"weights do not match {what}: {key} has shape {arr.shape}, expected {tuple(tensor.shape)}"
-            )
-        if arr.dtype != np.float32:
-            raise ModelFormatError(f"weight {key} has dtype {arr.dtype}, expected float32")
-        if not np.isfinite(arr).all():
-            raise ModelFormatError(f"weight {key} contains non-finite values")
-
-
-# ----------------------------------------------------------------------------------------------------------
-# benchmarks
-# ----------------------------------------------------------------------------------------------------------
-def bench_training(n_images: int = 2048, *, seed: int = 0) -> float:
-    """Training throughput in images/s: one epoch of the default config on uniform renders (rendering excluded)."""
-    images = sample_training_images(n_images, seed=seed)
-    seconds: list[float] = []
-    train_vae(images, VAEConfig(epochs=1), seed=seed, progress=lambda stats: seconds.append(stats["seconds"]))
-    return n_images / seconds[0]
-
-
-def bench_encode(model: TrainedVAE, n_images: int, *, calls: int = 200, seed: int = 0) -> float:
-    """Mean seconds per :meth:`TrainedVAE.encode` call on ``n_images`` uniform renders (after a warm-up)."""
-    images = sample_training_images(n_images, seed=seed)
-    model.encode(images)
-    start = time.perf_counter()
-    for _ in range(calls):
-        model.encode(images)
-    return (time.perf_counter() - start) / calls

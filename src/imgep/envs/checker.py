@@ -1,29 +1,59 @@
-"""A contract check every registered environment must pass: shapes, dtypes, bounds, seeded determinism."""
+"""The contract check every registered environment must pass, through the public contract only (envs/base.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from imgep.envs.base import Environment, Outcome
 
-def check_env(env, *, n: int = 64, seed: int = 0) -> None:
-    """Raise AssertionError describing the first broken promise of ``env``'s rollout contract."""
-    rng = np.random.default_rng(seed)
-    params = rng.uniform(-1.0, 1.0, (n, env.n_params))
-    a = env.rollout(params, np.random.default_rng(seed), trajectories=True)
-    b = env.rollout(params, np.random.default_rng(seed))
-    for name in ("ball", "distractor", "hand"):
-        value = getattr(a, name)
-        assert value.shape == (n, 2) and value.dtype == np.float64, f"{name}: {value.shape} {value.dtype}"
-        assert np.isfinite(value).all(), f"{name} has non-finite values"
-        assert np.array_equal(value, getattr(b, name)), f"{name} differs between two rollouts with one seed"
-    assert a.grasp_step.shape == (n,), f"grasp_step: {a.grasp_step.shape}"
-    assert (np.linalg.norm(a.hand, axis=1) <= sum(env.config.link_lengths) + 1e-9).all(), "hand beyond reach"
-    bound = env.config.distractor_bound
-    assert (np.abs(a.distractor) <= bound).all(), "distractor outside its bounds"
-    traj = a.trajectories
-    assert traj is not None and traj["hand"].shape == (n, env.n_steps, 2), "trajectories missing or misshapen"
-    assert np.array_equal(traj["ball"][:, -1], a.ball), "ball trajectory does not end at the final ball"
-    assert np.array_equal(traj["distractor"][:, -1], a.distractor), "distractor trajectory disagrees"
-    assert (np.abs(traj["q"]) <= 1.0).all(), "joint commands outside [-1, 1]"
-    c = env.rollout(params, np.random.default_rng(seed + 1))
-    assert not np.array_equal(c.distractor, a.distractor), "distractor ignores the rng"
+
+def check_env(env: Environment, *, n: int = 24, seed: int = 0) -> None:
+    """Raise AssertionError naming the first broken promise of ``env`` (a fresh, default-configured instance)."""
+    name = type(env).__name__
+    assert env.n_params > 0, f"{name}: n_params must be positive"
+    params = np.random.default_rng(seed).uniform(-1.0, 1.0, (n, env.n_params))
+    fresh = lambda: type(env)(env.config).seed(seed)  # noqa: E731
+    contexts = [env.seed(seed).context()]
+    first = env.rollout(params[:1])
+    contexts.append(env.context())
+    whole = Outcome.concat([first, env.rollout(params[1:])])
+    _check_fields(name, whole, (*env.outcome_fields, *env.context_fields), n)
+    for row, context in enumerate(contexts):
+        _check_fields(f"{name} context", context, env.context_fields, 1)
+        for field in env.context_fields:
+            same = np.array_equal(getattr(context, field.name)[0], getattr(whole, field.name)[row])
+            assert same, f"{name}: context() before episode {row} differs from the {field.name} its outcome reports"
+    again = fresh().rollout(params)
+    for field in (*env.outcome_fields, *env.context_fields):
+        same = np.array_equal(getattr(whole, field.name), getattr(again, field.name), equal_nan=True)
+        assert same, f"{name}: {field.name} differs between one seed's runs batched differently"
+    k = n // 2
+    resumed = type(env)(env.config).seed(seed, after=whole.take(slice(0, k))).rollout(params[k:])
+    for field in env.outcome_fields:
+        same = np.array_equal(getattr(resumed, field.name), getattr(whole, field.name)[k:], equal_nan=True)
+        assert same, f"{name}: {field.name} after seed(after=first {k} episodes) differs from the uninterrupted run"
+    replayed = fresh()
+    replayed.rollout(params[:k])
+    rerun = replayed.rerun(params[:1], whole.take(slice(0, 1)))
+    _check_fields(f"{name} rerun", rerun, env.outcome_fields, 1)
+    evaluated = {f.name: f for f in env.outcome_fields}.get(env.evaluated)
+    assert evaluated is not None and evaluated.shape == (2,), f"{name}: evaluated field must be an outcome (N, 2)"
+    for module in env.engineered:
+        for field in module.fields:
+            assert field in {f.name for f in env.outcome_fields}, f"{name}: goal module {module.name}: no {field}"
+    if env.observation_shape is not None:
+        images = env.observe(whole)
+        assert images.shape == (n, *env.observation_shape) and images.dtype == np.uint8, (
+            f"{name}: observations {images.shape} {images.dtype}, expected {(n, *env.observation_shape)} uint8"
+        )
+    assert isinstance(env.summary(whole), dict), f"{name}: summary must be a dict"
+
+
+def _check_fields(name: str, outcome: Outcome, fields, n: int) -> None:
+    assert len(outcome) == (n if fields else 0), f"{name}: {len(outcome)} rows, expected {n}"
+    for field in fields:
+        value = getattr(outcome, field.name)
+        assert value.shape == (n, *field.shape), f"{name}: {field.name} has shape {value.shape}"
+        assert np.can_cast(value.dtype, field.dtype, "same_kind"), f"{name}: {field.name} is {value.dtype}"
+        if value.dtype.kind == "f":
+            assert np.isfinite(value).all(), f"{name}: {field.name} has non-finite values"

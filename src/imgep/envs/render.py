@@ -21,15 +21,15 @@ Anti-aliasing: a disk of pixel radius ``r`` covers a pixel with
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["render_observations", "render_human", "bench_render"]
+from imgep.envs.arm2balls import Arm2BallsConfig, arm_points
+
+__all__ = ["render_observations", "render_human"]
 
 _CHUNK = 4096
-DEFAULT_LINK_LENGTHS: tuple[float, ...] = (0.3, 0.2, 0.2, 0.1, 0.1, 0.05, 0.05)
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -191,34 +191,13 @@ def render_observations(
 # ----------------------------------------------------------------------------------------------------------
 # human view
 # ----------------------------------------------------------------------------------------------------------
-def _arm_points(q: np.ndarray, link_lengths: Sequence[float] = DEFAULT_LINK_LENGTHS) -> np.ndarray:
-    """Joint positions of the planar arm.
-
-    Args:
-        q: (J,) joint commands in [-1, 1]; angle ``phi_i = pi * sum_{j<=i} q_j``.
-        link_lengths: (J,) link lengths.
-
-    Returns:
-        (J + 1, 2) positions (x, y), starting at the origin; the last row is the end effector.
-    """
-    q_arr = np.asarray(q, dtype=np.float64)
-    lengths = np.asarray(link_lengths, dtype=np.float64)
-    if q_arr.ndim != 1 or q_arr.shape != lengths.shape:
-        raise ValueError(f"q: expected shape {lengths.shape} matching link_lengths, got {q_arr.shape}")
-    if not np.all(np.isfinite(q_arr)):
-        raise ValueError("q: contains non-finite values (nan or inf)")
-    phi = np.pi * np.cumsum(q_arr)
-    steps = lengths[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
-    return np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)], axis=0)
-
-
 def render_human(
     q: np.ndarray | None,
     ball: np.ndarray,
     distractor: np.ndarray,
     *,
     goal: np.ndarray | None = None,
-    link_lengths: Sequence[float] = DEFAULT_LINK_LENGTHS,
+    link_lengths: Sequence[float] = Arm2BallsConfig.link_lengths,
     size: int = 320,
     object_size: float = 0.1,
     ball_radius: float = 0.17,
@@ -255,7 +234,7 @@ def render_human(
     grasp = _check_radius(object_size, "object_size")
     rb = _check_radius(ball_radius, "ball_radius")
     rd = _check_radius(distractor_radius, "distractor_radius")
-    pts = None if q is None else _arm_points(q, link_lengths)
+    pts = None if q is None else arm_points(q, link_lengths)
 
     dpi = 100.0
     fig = Figure(figsize=(size / dpi, size / dpi), dpi=dpi, facecolor="black")
@@ -300,23 +279,3 @@ def render_human(
     h, w = min(size, img.shape[0]), min(size, img.shape[1])
     out[:h, :w] = img[:h, :w]
     return out
-
-
-# ----------------------------------------------------------------------------------------------------------
-# benchmark
-# ----------------------------------------------------------------------------------------------------------
-def bench_render(n: int = 10000, *, seed: int = 0) -> float:
-    """Observations per second of :func:`render_observations` (best of 3) on ``n`` random states.
-
-    Positions of the ball and distractor are uniform in ``[-1, 1]^4``.
-    """
-    n = _check_size(n, "n")
-    rng = np.random.default_rng(seed)
-    pos = rng.uniform(-1.0, 1.0, size=(n, 4))
-    ball, distractor = pos[:, :2], pos[:, 2:]
-    best = math.inf
-    for _ in range(3):
-        t0 = time.perf_counter()
-        render_observations(ball, distractor)
-        best = min(best, time.perf_counter() - t0)
-    return n / best
