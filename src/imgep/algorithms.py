@@ -86,6 +86,8 @@ def build_goal_space(
         return None
     if algo.goal_space == "efr":
         return EngineeredGoalSpace(env, modular=algo.modular)
+    if env.observation_shape is None:
+        raise SettingError("algo", name, f"environment {env.name} has no observations to learn a goal space from")
     if algo.goal_space == "online":
         if train_config is None:
             from imgep.vae import preset
