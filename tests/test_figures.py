@@ -8,8 +8,9 @@ from matplotlib.colors import to_hex
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from imgep.algorithms import ALGORITHMS
 from imgep.figures import (
-    ALGORITHM_STYLE,
+    COLORS,
     UNKNOWN_COLOR,
     coverage_band,
     plot_coverage_curves,
@@ -30,7 +31,7 @@ COVERAGE = np.array(
 
 
 def test_style_covers_the_paper_algorithms_and_falls_back_to_grey():
-    assert {k: v["label"] for k, v in ALGORITHM_STYLE.items()} == {
+    assert {k: style(k)["label"] for k in COLORS} == {
         "rpe": "RPE",
         "rge-efr": "RGE-EFR",
         "mge-efr": "MGE-EFR",
@@ -39,7 +40,8 @@ def test_style_covers_the_paper_algorithms_and_falls_back_to_grey():
         "rge-betavae": "RGE-βVAE",
         "mge-betavae": "MGE-βVAE",
     }
-    colors = [v["color"] for v in ALGORITHM_STYLE.values()]
+    assert set(COLORS) == set(ALGORITHMS)
+    colors = list(COLORS.values())
     assert len(set(colors)) == len(colors) and UNKNOWN_COLOR not in colors
     assert style("new-algo") == {"label": "new-algo", "color": UNKNOWN_COLOR}
 
@@ -81,8 +83,8 @@ def test_coverage_curves_plot_one_mean_line_per_algorithm_with_the_input_statist
     assert len(lines) == 3
     assert [line.get_label() for line in lines] == ["RGE-VAE (n=4)", "RPE (n=3)", "unknown (n=2)"]
     assert [to_hex(line.get_color()) for line in lines] == [
-        ALGORITHM_STYLE["rge-vae"]["color"],
-        ALGORITHM_STYLE["rpe"]["color"],
+        COLORS["rge-vae"],
+        COLORS["rpe"],
         UNKNOWN_COLOR,
     ]
     assert len(ax.collections) == 3  # one inter-quartile band each
@@ -146,12 +148,12 @@ def test_scatter_counts_points_and_moved_points():
 
 
 def test_scatter_wraps_beyond_four_panels():
-    pts = {algo: np.zeros((3, 2)) for algo in list(ALGORITHM_STYLE)[:5]}
+    pts = {algo: np.zeros((3, 2)) for algo in list(COLORS)[:5]}
     fig, numbers = plot_reached_scatter(pts)
     assert len(fig.axes) == 6  # 2 rows of 3, the last one blank
     assert [ax.axison for ax in fig.axes] == [True] * 5 + [False]
     assert all(n["moved"] == 0 for n in numbers.values())
-    fig, _ = plot_reached_scatter({algo: np.zeros((3, 2)) for algo in list(ALGORITHM_STYLE)[:4]})
+    fig, _ = plot_reached_scatter({algo: np.zeros((3, 2)) for algo in list(COLORS)[:4]})
     assert {ax.get_subplotspec().rowspan.start for ax in fig.axes} == {0}
 
 

@@ -6,10 +6,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from imgep.envs.base import Environment
+from typing import TYPE_CHECKING
+
 from imgep.errors import ImgepError, SettingError
-from imgep.explorer import ExploreConfig
-from imgep.goalspaces import EngineeredGoalSpace, GoalSpace, LearnedGoalSpace
+
+if TYPE_CHECKING:  # the facts import nothing else: figures and reports read labels without loading the engine
+    from imgep.envs.base import Environment
+    from imgep.explorer import ExploreConfig
+    from imgep.goalspaces import GoalSpace
 
 
 @dataclass(frozen=True)
@@ -25,6 +29,8 @@ class Algorithm:
     def explore_config(self, episodes: int, **settings) -> ExploreConfig:
         """The ExploreConfig of a run of ``episodes``: RPE's bootstrap is its whole budget, whatever is asked; the
         others default to their family's bootstrap (at most the budget)."""
+        from imgep.explorer import ExploreConfig
+
         if self.goal_space is None:
             settings["bootstrap"] = episodes
         else:
@@ -81,6 +87,8 @@ def build_goal_space(
     ``model`` is the trained VAE the "vae" algorithms need; ``train_config`` the VAE settings "rge-online" trains
     with on its bootstrap (default: the online preset of ``imgep.vae``).
     """
+    from imgep.goalspaces import EngineeredGoalSpace, LearnedGoalSpace
+
     algo = get_algorithm(name)
     if algo.goal_space is None:
         return None

@@ -18,27 +18,29 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
+from imgep.algorithms import ALGORITHMS
 from imgep.fileio import atomic_write
 
 # seaborn "colorblind" palette, hard-coded so that plotting does not import seaborn (which imports pyplot);
 # its grey (#949494) is kept for unknown algorithms, its pale pink and yellow are left out.
 UNKNOWN_COLOR = "#949494"
-ALGORITHM_STYLE: dict[str, dict] = {
-    "rpe": {"label": "RPE", "color": "#de8f05"},
-    "rge-efr": {"label": "RGE-EFR", "color": "#0173b2"},
-    "mge-efr": {"label": "MGE-EFR", "color": "#56b4e9"},
-    "rge-vae": {"label": "RGE-VAE", "color": "#029e73"},
-    "rge-online": {"label": "RGE-Online", "color": "#cc78bc"},
-    "rge-betavae": {"label": "RGE-βVAE", "color": "#d55e00"},
-    "mge-betavae": {"label": "MGE-βVAE", "color": "#ca9161"},
+COLORS = {
+    "rpe": "#de8f05",
+    "rge-efr": "#0173b2",
+    "mge-efr": "#56b4e9",
+    "rge-vae": "#029e73",
+    "rge-online": "#cc78bc",
+    "rge-betavae": "#d55e00",
+    "mge-betavae": "#ca9161",
 }
 MOVED_TOL = 1e-6  # a point at least this far from the most common position counts as moved
 PNG_DPI = 150
 
 
 def style(algo: str) -> dict:
-    """Label and colour of ``algo``; an unknown name is its own label, in grey."""
-    return ALGORITHM_STYLE.get(algo, {"label": algo, "color": UNKNOWN_COLOR})
+    """Label (``imgep.algorithms``) and colour of ``algo``; an unknown name is its own label, in grey."""
+    known = ALGORITHMS.get(algo)
+    return {"label": known.label if known else algo, "color": COLORS.get(algo, UNKNOWN_COLOR)}
 
 
 def to_jsonable(obj):

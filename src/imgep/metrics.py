@@ -10,7 +10,6 @@ from __future__ import annotations
 import numpy as np
 
 DEFAULT_GRID = 30
-EXTRA_GRIDS = (10, 20, 50)
 
 
 def cell_indices(points: np.ndarray, grid: int = DEFAULT_GRID, low: float = -1.0, high: float = 1.0) -> np.ndarray:
