@@ -128,6 +128,14 @@ def build_parser() -> Parser:
     tv.add_argument("--overwrite", action="store_true")
     tv.add_argument("--no-progress", action="store_true")
 
+    iw = sub.add_parser("import-weights", help="convert a PyTorch state dict of the 'cnn' VAE into a model file")
+    iw.add_argument("state_dict", type=Path, help="a .pth/.pt file holding the state dict (read with weights_only)")
+    iw.add_argument("--kind", choices=("vae", "betavae"), required=True, help="the goal space it is for")
+    iw.add_argument("--data", type=Path, required=True, help="dataset on which its per-latent KL is measured")
+    iw.add_argument("--latents", type=positive_int, default=10)
+    iw.add_argument("--out", type=Path, required=True, help="model file to write")
+    iw.add_argument("--overwrite", action="store_true")
+
     cp = sub.add_parser("campaign", help="run a campaign spec's missing runs, then write ROOT/campaign.json")
     cp.add_argument("spec", type=Path, help="campaign spec (TOML)")
     cp.add_argument("--root", type=Path, help="the campaign's data folder: models and runs (default: data/NAME)")
@@ -368,6 +376,22 @@ class epoch_bar(progress_bar):
         return on_epoch
 
 
+def cmd_import_weights(args: argparse.Namespace) -> int:
+    from imgep.formats.dataset import DatasetFormatError, load_dataset
+    from imgep.formats.model import import_state_dict, save_vae
+
+    refuse_existing(args.out, args.overwrite)
+    try:
+        data, _ = load_dataset(args.data)
+    except DatasetFormatError as exc:
+        raise UsageError(f"--data {exc}") from None
+    model = import_state_dict(args.state_dict, data["images"], kind=args.kind, latents=args.latents)
+    save_vae(args.out, model)
+    kl = ", ".join(f"{v:.2f}" for v in sorted(model.training["kl_per_latent"], reverse=True))
+    print(f"{args.state_dict} ({args.kind}): per-latent KL {kl} nats -> {args.out}")
+    return 0
+
+
 def cmd_coverage(args: argparse.Namespace) -> int:
     from imgep.formats.run import load_run
 
@@ -452,6 +476,7 @@ COMMANDS = {
     "explore": cmd_explore,
     "dataset": cmd_dataset,
     "train-vae": cmd_train_vae,
+    "import-weights": cmd_import_weights,
     "campaign": cmd_campaign,
     "aggregate": cmd_aggregate,
     "coverage": cmd_coverage,

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import zipfile
 from pathlib import Path
 
@@ -146,3 +147,71 @@ def _check_weights(arch: Architecture, expected: dict[str, torch.Tensor], arrays
             raise ModelFormatError(f"weight {key} has dtype {arr.dtype}, expected float32")
         if not np.isfinite(arr).all():
             raise ModelFormatError(f"weight {key} contains non-finite values")
+
+
+# ----------------------------------------------------------------------------------------------------------
+# importing published weights
+# ----------------------------------------------------------------------------------------------------------
+def import_state_dict(source: Path, images: np.ndarray, *, kind: str, latents: int = 10) -> TrainedVAE:
+    """A model from a PyTorch state dict of the 'cnn' architecture (e.g. published weights), for our model file.
+
+    The file is read with ``weights_only=True`` (legacy pre-1.6 files too), so no code in it runs. Its tensors are
+    matched to our network's in order and must have exactly our shapes; a mismatch raises ModelFormatError naming
+    both keys. ``kind`` ("vae" or "betavae") says which goal space it is for; its training settings are unknown, so
+    the config records the preset's and ``training["imported"]`` says so. The per-latent KL (which orders the
+    modular goal space's latents) is measured on ``images`` (N, 64, 64, 3) uint8, as the authors measured theirs.
+    """
+    from imgep.diagnostics import reconstruction_quality
+    from imgep.fileio import file_sha256
+    from imgep.formats.dataset import fingerprint_images
+    from imgep.vae import preset
+
+    source = Path(source)
+    state = _read_state_dict(source)
+    arch = Architecture(latents=latents)
+    expected = meta_network(arch).state_dict()
+    if len(state) != len(expected):
+        raise ModelFormatError(f"{source}: {len(state)} tensors, the 'cnn' architecture with {latents} latents has "
+                               f"{len(expected)}")  # fmt: skip
+    arrays = {}
+    for (theirs, tensor), (ours, target) in zip(state.items(), expected.items(), strict=True):
+        if tuple(tensor.shape) != tuple(target.shape):
+            raise ModelFormatError(f"{source}: tensor {theirs!r} has shape {tuple(tensor.shape)}, where the "
+                                   f"architecture has {ours} {tuple(target.shape)}")  # fmt: skip
+        arrays[ours] = np.ascontiguousarray(tensor.detach().to(torch.float32).numpy())
+    _check_weights(arch, expected, arrays)
+    net = build_network(arch)
+    with torch.no_grad():
+        for key, tensor in net.state_dict().items():
+            tensor.copy_(torch.from_numpy(arrays[key]))
+    config = preset(kind, latents=latents)
+    model = TrainedVAE(net, config, {})
+    model.training = {
+        "imported": True,
+        "source": source.name,
+        "source_sha256": file_sha256(source),
+        "source_keys": list(state),
+        "images_sha256": fingerprint_images(images),
+        "kl_per_latent": [float(v) for v in model.kl_per_latent(images)],
+        "reconstruction_quality": reconstruction_quality(model, images[:1000]),
+    }
+    return model
+
+
+def _read_state_dict(source: Path) -> dict[str, torch.Tensor]:
+    if not source.is_file():
+        raise ModelFormatError(f"{source}: no such state dict file")
+    try:
+        state = torch.load(source, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 (torch raises many kinds for foreign or unsafe files)
+        reason = re.sub(r"\x1b\[[0-9;]*m", "", _one_line(str(exc))).split(". ")[0][:160]
+        raise ModelFormatError(f"{source}: not a state dict that loads with weights_only=True "
+                               f"({type(exc).__name__}: {reason})") from None  # fmt: skip
+    if isinstance(state, dict) and isinstance(state.get("state_dict"), dict):
+        state = state["state_dict"]
+    if not isinstance(state, dict) or not all(isinstance(k, str) for k in state):
+        raise ModelFormatError(f"{source}: holds a {type(state).__name__}, not a state dict of tensors")
+    tensors = {k: v for k, v in state.items() if torch.is_tensor(v) and v.is_floating_point()}
+    if not tensors:
+        raise ModelFormatError(f"{source}: no floating-point tensors in it")
+    return tensors
