@@ -7,32 +7,82 @@ Targets: RPE >= 100x, RGE/MGE-EFR >= 30x, rendering >= 20,000 observations/s. No
 
 from __future__ import annotations
 
+import math
 import sys
 import time
 import tracemalloc
 
 import numpy as np
 
-from imgep.algorithms import build_goal_space
+from imgep.algorithms import build_goal_space, get_algorithm
+from imgep.datasets import uniform_dataset
 from imgep.envs import Arm2Balls
-from imgep.envs.render import bench_render
-from imgep.explorer import ExploreConfig, Explorer
+from imgep.envs.render import render_observations
+from imgep.explorer import Explorer
 
 AUTHORS = {"rpe": 650.0, "rge-efr": 620.0, "mge-efr": 620.0}
 TARGET_RATIO = {"rpe": 100.0, "rge-efr": 30.0, "mge-efr": 30.0}
 RENDER_TARGET = 20_000.0
 
 
+# ----------------------------------------------------------------------------------------------------------
+# helpers: the measurements themselves (the library holds no benchmark code)
+# ----------------------------------------------------------------------------------------------------------
+def uniform_renders(n_images: int, seed: int = 0) -> np.ndarray:
+    """Observations of ball and distractor uniform in [-1, 1]^4 (the "VAE" condition's data), (N, 64, 64, 3)."""
+    return uniform_dataset(Arm2Balls(), n_images, np.random.default_rng(seed))["images"]
+
+
+def bench_render(n: int = 10_000, *, seed: int = 0) -> float:
+    """Observations per second of ``render_observations`` (best of 3) on ``n`` uniform random states."""
+    positions = np.random.default_rng(seed).uniform(-1.0, 1.0, size=(n, 4))
+    ball, distractor = positions[:, 2:], positions[:, :2]
+    best = math.inf
+    for _ in range(3):
+        started = time.perf_counter()
+        render_observations(ball, distractor)
+        best = min(best, time.perf_counter() - started)
+    return n / best
+
+
+def bench_training(n_images: int = 2048, *, seed: int = 0) -> float:
+    """Training throughput in images/s: one epoch of the default config on uniform renders (rendering excluded)."""
+    from imgep.vae import VAEConfig, train_vae
+
+    images = uniform_renders(n_images, seed)
+    seconds: list[float] = []
+    train_vae(images, VAEConfig(epochs=1), seed=seed, progress=lambda stats: seconds.append(stats["seconds"]))
+    return n_images / seconds[0]
+
+
+def bench_encode(model, n_images: int, *, calls: int = 200, seed: int = 0) -> float:
+    """Mean seconds per ``TrainedVAE.encode`` call on ``n_images`` uniform renders (after a warm-up)."""
+    images = uniform_renders(n_images, seed)
+    model.encode(images)
+    started = time.perf_counter()
+    for _ in range(calls):
+        model.encode(images)
+    return (time.perf_counter() - started) / calls
+
+
+def explorer(algo: str, episodes: int, seed: int, env: Arm2Balls | None = None, **goal_space_kwargs) -> Explorer:
+    """A fresh explorer of ``algo`` with its own ExploreConfig (the algorithm's bootstrap rule); ``run`` seeds the
+    environment itself."""
+    env = env if env is not None else Arm2Balls()
+    goal_space = build_goal_space(algo, env, **goal_space_kwargs)
+    return Explorer(env, goal_space, get_algorithm(algo).explore_config(episodes), seed)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the benchmarks
+# ----------------------------------------------------------------------------------------------------------
 def episodes_per_second(algo: str, controller: str, episodes: int = 10_000, repeats: int = 3) -> float:
     """Best-of-``repeats`` rate of a whole run (bootstrap included; RPE includes the final-state computation)."""
     best = 0.0
     for seed in range(repeats):
-        env = Arm2Balls(controller=controller)
-        goal_space = build_goal_space(algo, env)
-        bootstrap = episodes if goal_space is None else 100
-        explorer = Explorer(env, goal_space, ExploreConfig(episodes=episodes, bootstrap=bootstrap), seed)
+        run = explorer(algo, episodes, seed, Arm2Balls(controller=controller))
         started = time.perf_counter()
-        explorer.run()
+        run.run()
         best = max(best, episodes / (time.perf_counter() - started))
     return best
 
@@ -41,8 +91,8 @@ def memory_per_episode(algo: str, episodes: int) -> float:
     """Peak traced bytes per episode of a whole run: flat in the budget when nothing grows per episode."""
     env = Arm2Balls()
     goal_space = build_goal_space(algo, env)
-    config = ExploreConfig(episodes=episodes, bootstrap=episodes if goal_space is None else 100)
-    tracemalloc.start()
+    config = get_algorithm(algo).explore_config(episodes)
+    tracemalloc.start()  # the explorer's preallocated history and archive count
     Explorer(env, goal_space, config, 0).run()
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
@@ -51,8 +101,8 @@ def memory_per_episode(algo: str, episodes: int) -> float:
 
 def learned_goal_space_rates(model_path: str | None) -> None:
     """RGE-VAE (model loaded) and the whole RGE-Online run, with the per-stage split of their wall time."""
-    from imgep.datasets import uniform_dataset
-    from imgep.vae import bench_training, load_vae, preset, train_vae
+    from imgep.formats.model import load_vae
+    from imgep.vae import preset, train_vae
 
     rate = bench_training(2048)
     print(f"{'VAE training, 2048 images, 1 epoch':34s} {rate:10,.0f}/s {rate / 1000:9.1f}x {1:7.0f}x  "
@@ -60,15 +110,11 @@ def learned_goal_space_rates(model_path: str | None) -> None:
     if model_path:
         model, origin = load_vae(model_path), model_path
     else:  # speed does not depend on how well the model is trained
-        data = uniform_dataset(Arm2Balls(), 2048, np.random.default_rng(0))
-        model, origin = train_vae(data["images"], preset("vae", epochs=1), seed=0), "a 1-epoch model"
+        model, origin = train_vae(uniform_renders(2048), preset("vae", epochs=1), seed=0), "a 1-epoch model"
     for algo, kwargs in (("rge-vae", {"model": model}), ("rge-online", {})):
-        env = Arm2Balls()
-        goal_space = build_goal_space(algo, env, **kwargs)
-        bootstrap = 400 if algo == "rge-vae" else 2000
-        explorer = Explorer(env, goal_space, ExploreConfig(episodes=10_000, bootstrap=bootstrap), 0)
+        run = explorer(algo, 10_000, 0, **kwargs)  # bootstraps: 400 (VAE) and 2000 (Online), the algorithms'
         started = time.perf_counter()
-        explorer.run()
+        run.run()
         wall = time.perf_counter() - started
         rate = 10_000 / wall
         if algo == "rge-vae":
@@ -78,11 +124,11 @@ def learned_goal_space_rates(model_path: str | None) -> None:
             verdict = "ok" if wall < 120 else "BELOW TARGET"
             print(f"{'rge-online, 10,000 episodes':34s} {wall:10.1f} s {'':>10s} {'< 120 s':>8s}  {verdict}")
         split = {
-            "rollout": explorer.timings["rollout"],
-            "render": goal_space.timings["render"],
-            "encode (VAE)": goal_space.timings["encode"],
-            "nearest neighbour": explorer.timings["nearest"],
-            "training": goal_space.timings["train"],
+            "rollout": run.timings["rollout"],
+            "render": run.goal_space.timings["render"],
+            "encode (VAE)": run.goal_space.timings["encode"],
+            "nearest neighbour": run.timings["nearest"],
+            "training": run.goal_space.timings["train"],
         }
         split["other"] = wall - sum(split.values())
         print("    split: " + ", ".join(f"{k} {v:.2f} s" for k, v in split.items()) + f" (model: {origin})")

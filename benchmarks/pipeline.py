@@ -61,13 +61,15 @@ def recorded_split(data: Path, profile: str) -> None:
     for name in ("vae", "betavae"):
         model = data / "models" / f"{name}.npz"
         if model.exists():
-            from imgep.vae import load_vae
+            from imgep.formats.model import load_vae
 
             training = load_vae(model).training
             rate = training["n_images"] * training["epochs"] / training["wall_seconds"]
             print(f"  {name} training: {training['wall_seconds']:.1f} s ({training['epochs']} epochs of "
                   f"{training['n_images']} images, {rate:,.0f} images/s, {training['threads']} thread)")  # fmt: skip
-    for last in sorted(data.glob("*/campaign-last-run.json")):
+    from imgep.formats.manifest import LAST_RUN_FILE
+
+    for last in sorted(data.glob(f"*/{LAST_RUN_FILE}")):
         info = json.loads(last.read_text())
         print(f"  campaign {last.parent.name}: {info['executed']} runs in {info['wall_seconds']:.1f} s "
               f"({info['workers']} workers)")  # fmt: skip

@@ -13,7 +13,8 @@ def rng() -> np.random.Generator:
 
 @pytest.fixture(params=["dmp", "rbf"])
 def env(request) -> Arm2Balls:
-    return Arm2Balls(controller=request.param)
+    """Each controller's environment, seeded with 0 (rollouts draw the distractor walks from its own stream)."""
+    return Arm2Balls(controller=request.param).seed(0)
 
 
 @pytest.fixture(scope="session")

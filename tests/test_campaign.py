@@ -33,6 +33,8 @@ def test_a_spec_plans_every_run_with_its_settings(tmp_path):
     assert by["dmp/rpe/seed00"].explore["bootstrap"] == 500  # RPE: every episode is random
     assert all(t.explore["noise"] == 0.1 and t.explore["episodes"] == 500 for t in tasks)
     assert by["rbf/rpe/seed01"].env["controller"] == "rbf"
+    assert {t.env_name for t in tasks} == {"arm2balls"}  # the spec's env (default arm2balls) reaches every run
+    assert by["dmp/rpe/seed00"].env["object_size"] == 0.1  # every constant of the environment is stated
     assert by["dmp/rpe/seed01"].out == str(tmp_path / "root" / "runs" / "dmp" / "rpe" / "seed01")
 
 
@@ -56,10 +58,16 @@ def test_seed_lists_and_model_paths(tmp_path):
         (BASE.replace("seeds = 2", "seeds = [1, 1]"), "seeds must be a count or a list of distinct"),
         (BASE.replace('name = "c"\n', ""), "missing key 'name'"),
         (BASE + "[settings]\nsigma = 0.1\n", "[settings]: unknown key 'sigma'"),
-        (BASE + "[settings]\nnoise = -1.0\n", "settings for rpe: invalid noise"),
+        (BASE + "[settings]\nnoise = -1.0\n", "settings for rpe: noise -1.0: must be >= 0"),
+        (BASE + "[settings]\nobject_size = 0.0\n", "settings for rpe: object_size 0.0: must be > 0"),
+        (BASE + '[settings]\ncontroller = "rbf"\n', "[settings]: unknown key 'controller'"),
+        ('env = "mujoco"\n' + BASE, "env 'mujoco' is unknown; known: arm2balls"),
         (BASE + "[algorithm.mge-efr]\nbootstrap = 3\n", "[algorithm.mge-efr]: not one of this campaign's"),
         (BASE + "[algorithm.rge-efr]\nonline_epochs = 3\n", "online_epochs applies to rge-online only"),
-        (BASE + "[algorithm.rge-online]\nbootstrap = 900\n", "settings for rge-online: invalid bootstrap"),
+        (
+            BASE + "[algorithm.rge-online]\nbootstrap = 900\n",
+            "settings for rge-online: bootstrap 900: must lie in [0, episodes = 500]",
+        ),
         (BASE.replace('"rge-online"]', '"rge-vae"]'), "rge-vae needs a trained model: add vae"),
         (BASE + '[models]\nvea = "x.npz"\n', "[models]: unknown model 'vea'"),
         (BASE + "episodes = [", "not valid TOML"),

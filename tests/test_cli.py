@@ -23,9 +23,10 @@ def test_explore_then_coverage(tmp_path, algo, controller):
     done = imgep("explore", "--algo", algo, "--controller", controller, "--episodes", 400, "--bootstrap", 50,
                  "--seed", 2, "--out", out)  # fmt: skip
     assert done.returncode == 0, done.stderr
-    assert f"{algo} ({controller}, seed 2): 400 episodes" in done.stdout
+    assert f"{algo} (arm2balls, {controller}, seed 2): 400 episodes" in done.stdout
     record = json.loads((out / "run.json").read_text())
     assert record["controller"] == controller and record["n_params"] == {"dmp": 56, "rbf": 49}[controller]
+    assert record["env"] == "arm2balls" and record["evaluated"] == "ball" and record["format"] == 2
     assert record["config"]["bootstrap"] == (400 if algo == "rpe" else 50)
     shown = imgep("coverage", out, "--every", 200)
     assert shown.returncode == 0, shown.stderr
@@ -50,12 +51,25 @@ def test_same_seed_same_history_through_the_cli(tmp_path):
     ("args", "message"),
     [
         (["--algo", "rge-magic"], "argument --algo: invalid choice: 'rge-magic'"),
-        (["--algo", "rpe", "--controller", "pid"], "argument --controller: invalid choice: 'pid'"),
         (["--algo", "rpe", "--episodes", "0"], "argument --episodes: must be a positive integer, got '0'"),
         (["--algo", "rpe", "--episodes", "-5"], "argument --episodes: must be a positive integer, got '-5'"),
-        (["--algo", "rge-efr", "--episodes", "50", "--bootstrap", "80"], "--bootstrap 80: must be between 0"),
-        (["--algo", "rge-efr", "--noise", "-1"], "argument --noise: must be a finite number >= 0"),
-        (["--algo", "rpe", "--object-size", "0"], "argument --object-size: must be > 0, got '0'"),
+        (
+            ["--algo", "rge-efr", "--episodes", "50", "--bootstrap", "80"],
+            "--bootstrap 80: must lie in [0, episodes = 50]",
+        ),
+        (["--algo", "rge-efr", "--noise", "-1"], "--noise -1.0: must be >= 0"),
+        (["--algo", "rge-efr", "--noise", "nan"], "argument --noise: must be a finite number, got 'nan'"),
+        (["--algo", "rge-efr", "--noise", "lots"], "argument --noise: not a number: 'lots'"),
+        (["--algo", "rge-efr", "--n-explore", "2.5"], "argument --n-explore: not an integer: '2.5'"),
+        (["--algo", "rge-efr", "--module-epsilon", "1.5"], "--module-epsilon 1.5: must lie in [0, 1]"),
+        (["--algo", "rge-efr", "--schedule", "daily"], "--schedule 'daily': choose one of block, episode"),
+        (["--algo", "rge-efr", "--contextual", "maybe"], "argument --contextual: expected yes or no, got 'maybe'"),
+        (["--algo", "rge-efr", "--contextual", "yes"], "--contextual True: needs the episode schedule"),
+        (["--algo", "rge-efr", "--random-episodes", "2"], "--random-episodes 2.0: must lie in [0, 1]"),
+        (["--algo", "rpe", "--object-size", "0"], "--object-size 0.0: must be > 0"),
+        (["--algo", "rpe", "--n-steps", "0"], "--n-steps 0: must be a positive integer"),
+        (["--algo", "rpe", "--random-start", "sometimes"], "argument --random-start: expected yes or no"),
+        (["--algo", "rpe", "--env", "mujoco"], "argument --env: invalid choice: 'mujoco'"),
         (["--algo", "rpe", "--frobnicate"], "unrecognized arguments: --frobnicate"),
     ],
 )
@@ -65,7 +79,36 @@ def test_bad_flags_fail_with_one_line_and_write_nothing(tmp_path, args, message)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], done.stderr
+    # the command is named, except for unknown flags, which the top-level parser reports ("error: imgep: ...")
+    prefix = "error: imgep: " if "unrecognized" in message else "error: imgep explore: "
+    assert lines[0].startswith(prefix), done.stderr
     assert not out.exists()
+
+
+def test_an_unknown_controller_is_a_setting_error_naming_the_flag(tmp_path):
+    out = tmp_path / "out"
+    done = imgep("explore", "--algo", "rpe", "--controller", "pid", "--out", out)
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and len(lines) == 1, done.stderr
+    assert lines[0].startswith("error: imgep explore: --controller 'pid': ")
+    assert "dmp" in lines[0] and "rbf" in lines[0]  # the choices are named
+    assert not out.exists()
+
+
+def test_the_episode_schedule_with_a_random_start_through_the_cli(tmp_path):
+    out = tmp_path / "run"
+    done = imgep("explore", "--algo", "rge-efr", "--schedule", "episode", "--random-start", "yes", "--contextual",
+                 "yes", "--random-episodes", 0.2, "--episodes", 300, "--bootstrap", 50, "--seed", 3,
+                 "--out", out)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    record = json.loads((out / "run.json").read_text())
+    config = record["config"]
+    assert config["schedule"] == "episode" and config["contextual"] is True and config["random_episodes"] == 0.2
+    assert config["env"]["random_start"] is True and "ball_start" in [f["name"] for f in record["outcome_fields"]]
+    history = np.load(out / "history.npz")
+    assert list(history["phase_names"]) == ["bootstrap", "explore", "exploit", "random"]
+    assert history["ball_start"].shape == (300, 2) and history["context_encoding"].shape == (300, 2)
+    assert np.bincount(history["phase"], minlength=4)[0] == 50 and np.bincount(history["phase"])[3] > 0
 
 
 def test_existing_folder_is_refused_unless_overwrite(tmp_path):
@@ -73,7 +116,8 @@ def test_existing_folder_is_refused_unless_overwrite(tmp_path):
     assert imgep("explore", "--algo", "rpe", "--episodes", 100, "--out", out).returncode == 0
     before = (out / "history.npz").read_bytes()
     refused = imgep("explore", "--algo", "rpe", "--episodes", 100, "--seed", 1, "--out", out)
-    assert refused.returncode == 2 and "not empty (pass --overwrite" in refused.stderr
+    expected = f"error: imgep explore: --out {out}: folder is not empty (overwrite to replace the run in it)"
+    assert refused.returncode == 2 and refused.stderr.strip() == expected
     assert (out / "history.npz").read_bytes() == before
     replaced = imgep("explore", "--algo", "rpe", "--episodes", 100, "--seed", 1, "--out", out, "--overwrite")
     assert replaced.returncode == 0
@@ -88,12 +132,21 @@ def test_unwritable_output_path(tmp_path):
 
 
 def test_coverage_of_a_missing_or_corrupt_run(tmp_path):
+    from imgep.formats.run import write_record
+
     done = imgep("coverage", tmp_path / "nothing")
-    assert done.returncode == 2 and "no such history file" in done.stderr
+    assert done.returncode == 2 and "nothing/run.json: no such run record" in done.stderr  # the record is read first
     (tmp_path / "bad").mkdir()
+    write_record(tmp_path / "bad", {"status": "complete", "config": {"episodes": 10}, "history_sha256": "0" * 64})
+    done = imgep("coverage", tmp_path / "bad")
+    assert done.returncode == 2 and "bad/history.npz: no such history file" in done.stderr
     (tmp_path / "bad/history.npz").write_bytes(b"PK\x03\x04 truncated")
     done = imgep("coverage", tmp_path / "bad")
     assert done.returncode == 2 and "bad/history.npz: unreadable or truncated" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and done.stderr.startswith("error: imgep coverage: ")
+    (tmp_path / "bad/run.json").write_text('{"format": 1, "status": "complete"}')
+    done = imgep("coverage", tmp_path / "bad")
+    assert done.returncode == 2 and "run record format 1, expected 2" in done.stderr
 
 
 def test_a_killed_run_leaves_nothing_that_looks_complete(tmp_path):
@@ -115,6 +168,10 @@ def test_a_killed_run_leaves_nothing_that_looks_complete(tmp_path):
 def test_help_and_module_entry_point():
     done = imgep("explore", "--help")
     assert done.returncode == 0 and "--object-size" in done.stdout and "--controller" in done.stdout
+    for flag in ("--schedule", "--random-episodes", "--exploit-probability", "--contextual", "--chunk",
+                 "--interest-init", "--competence-max", "--random-start", "--env"):  # fmt: skip
+        assert flag in done.stdout, flag
+    assert "--episodes" in done.stdout and "--link-lengths" not in done.stdout  # tuples have no flag
 
 
 def test_dataset_train_and_explore_with_a_vae(tmp_path):

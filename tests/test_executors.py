@@ -1,13 +1,18 @@
 """Running campaigns: skip finished runs, re-run corrupt or stale ones, same results on every executor."""
 
 import json
+import re
 from pathlib import Path
 
 import pytest
 
 from imgep import executors
 from imgep.campaign import load_spec, plan
-from imgep.executors import MANIFEST_FILE, run_campaign, run_state
+from imgep.errors import ImgepError
+from imgep.executors import run_campaign, run_state
+from imgep.formats.manifest import LAST_RUN_FILE, MANIFEST_FILE, MANIFEST_FORMAT, load_manifest
+from imgep.formats.model import ModelFormatError
+from imgep.formats.run import RECORD_FILE
 
 SPEC = """
 name = "t"
@@ -45,12 +50,16 @@ def finished(spec, tmp_path):
 def test_a_campaign_runs_everything_then_skips_what_is_finished(spec, tmp_path, finished):
     root = tmp_path / "inline"
     assert finished["executed"] == 8 and len(finished["runs"]) == 8
-    on_disk = json.loads((root / MANIFEST_FILE).read_text())
+    on_disk = load_manifest(root / MANIFEST_FILE)
     assert on_disk["runs"] == finished["runs"] and on_disk["provenance"]["git"]["commit"]
+    assert on_disk["format"] == MANIFEST_FORMAT and on_disk["env"] == "arm2balls" and on_disk["name"] == "t"
+    assert json.loads((root / LAST_RUN_FILE).read_text())["executed"] == 8
+    stamp = (root / MANIFEST_FILE).stat().st_mtime_ns
     lines = []
     again = run_campaign(spec, root, log=lines.append)
     assert again["executed"] == 0 and shas(again) == shas(finished)
     assert "8 already finished, 0 to run" in lines[0]
+    assert lines[-1].endswith("(unchanged)") and (root / MANIFEST_FILE).stat().st_mtime_ns == stamp
 
 
 def test_a_corrupt_run_is_reported_and_rerun_to_the_same_result(spec, tmp_path, finished):
@@ -78,7 +87,16 @@ def test_runs_made_with_other_settings_are_not_mistaken_for_current_ones(spec, t
     assert all("config differs" in s.reason for s in states if s.task.algo != "rpe")
 
 
-def test_a_failed_run_fails_the_campaign_without_a_manifest(spec, tmp_path, monkeypatch):
+def test_a_run_of_another_environment_is_not_mistaken_for_a_current_one(spec, tmp_path, finished):
+    record_path = tmp_path / "inline" / "runs/dmp/rpe/seed00" / RECORD_FILE
+    record = json.loads(record_path.read_text())
+    record_path.write_text(json.dumps({**record, "env": "arm3balls"}))
+    states = {s.task.label: s for s in map(run_state, plan(spec, tmp_path / "inline"))}
+    assert states["dmp/rpe/seed00"].state == "invalid" and "env differs" in states["dmp/rpe/seed00"].reason
+    assert states["dmp/rpe/seed01"].state == "finished"
+
+
+def test_a_failed_run_fails_the_campaign_without_a_manifest(spec, tmp_path, monkeypatch, capsys):
     real = executors.execute
 
     def flaky(task):
@@ -92,6 +110,11 @@ def test_a_failed_run_fails_the_campaign_without_a_manifest(spec, tmp_path, monk
         run_campaign(spec, root, log=quiet)
     assert not (root / MANIFEST_FILE).exists()
     assert (root / "runs/dmp/mge-efr/seed00/run.json").exists()
+    from imgep.cli import main
+
+    assert main(["campaign", str(spec.path), "--root", str(root)]) == 1  # failed runs: exit 1, not a usage error
+    assert "error: imgep campaign: campaign t: 1 run(s) failed: dmp/mge-efr/seed01" in capsys.readouterr().err
+    assert not (root / MANIFEST_FILE).exists()
 
 
 def test_local_processes_give_the_same_results(spec, tmp_path, finished):
@@ -107,20 +130,30 @@ def test_dask_on_a_local_cluster_gives_the_same_results(spec, tmp_path, finished
     assert shas(on_dask) == shas(finished)
 
 
-def test_an_unreachable_scheduler_is_a_clear_error(spec, tmp_path, monkeypatch):
+def test_an_unreachable_scheduler_is_a_clear_error(spec, tmp_path, monkeypatch, capsys):
     monkeypatch.setattr(executors, "DASK_CONNECT_TIMEOUT", "1s")
-    with pytest.raises(ValueError, match="--dask tcp://127.0.0.1:9: cannot reach the scheduler"):
+    with pytest.raises(ImgepError, match=r"^Dask scheduler tcp://127.0.0.1:9: cannot reach it \("):
         run_campaign(spec, tmp_path / "x", dask="tcp://127.0.0.1:9", log=quiet)
+    from imgep.cli import main
+
+    assert main(["campaign", str(spec.path), "--root", str(tmp_path / "x"), "--dask", "tcp://127.0.0.1:9"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("error: imgep campaign: Dask scheduler tcp://127.0.0.1:9: cannot reach it"), err
 
 
-def test_model_files_are_checked_before_anything_runs(tmp_path):
+def test_model_files_are_checked_before_anything_runs(tmp_path, capsys):
     path = tmp_path / "v.toml"
     text = SPEC.split("[algorithm")[0].replace('"rge-online"]', '"rge-vae"]')
     path.write_text(text + '[models]\nvae = "vae.npz"\n')
     (tmp_path / "root").mkdir()
     (tmp_path / "root" / "vae.npz").write_bytes(b"not a model")
-    with pytest.raises(ValueError, match=r"\[models\] .*vae.npz"):
+    with pytest.raises(ModelFormatError, match="^" + re.escape(f"{path}: [models] ") + ".*vae.npz"):
         run_campaign(load_spec(path), tmp_path / "root", log=quiet)
+    assert not (tmp_path / "root" / "runs").exists()
+    from imgep.cli import main
+
+    assert main(["campaign", str(path), "--root", str(tmp_path / "root")]) == 2  # a bad model is bad input
+    assert f"error: imgep campaign: {path}: [models] " in capsys.readouterr().err
     assert not (tmp_path / "root" / "runs").exists()
 
 

@@ -267,8 +267,15 @@ def test_episode_schedule_with_every_episode_random_is_rpe_after_the_bootstrap()
 
 
 def contextual_outcome(ball_start, ball, distractor=(0.0, 0.0)):
-    return Outcome({"ball": np.array([ball], float), "distractor": np.array([distractor], float),
-                    "hand": np.zeros((1, 2)), "grasp_step": np.array([-1]), "ball_start": np.array([ball_start], float)})
+    return Outcome(
+        {
+            "ball": np.array([ball], float),
+            "distractor": np.array([distractor], float),
+            "hand": np.zeros((1, 2)),
+            "grasp_step": np.array([-1]),
+            "ball_start": np.array([ball_start], float),
+        }
+    )
 
 
 def test_contextual_nearest_neighbour_searches_context_then_outcome_by_hand():

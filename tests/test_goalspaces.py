@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from imgep.algorithms import build_goal_space
-from imgep.envs import Arm2Balls
-from imgep.envs.arm2balls import Outcome
+from imgep.envs import Arm2Balls, Outcome
+from imgep.errors import SettingError
 from imgep.explorer import ExploreConfig, Explorer
 from imgep.goalspaces import EngineeredGoalSpace, LearnedGoalSpace
 from imgep.metrics import coverage
@@ -14,15 +14,20 @@ from imgep.vae import preset
 
 def outcome_of(ball, distractor):
     n = len(ball)
-    return Outcome(ball=np.asarray(ball, float), distractor=np.asarray(distractor, float), hand=np.zeros((n, 2)),
-                   grasp_step=np.full(n, -1))  # fmt: skip
+    return Outcome({"ball": np.asarray(ball, float), "distractor": np.asarray(distractor, float),
+                    "hand": np.zeros((n, 2)), "grasp_step": np.full(n, -1, np.int16)})  # fmt: skip
 
 
 def test_engineered_encoding_is_distractor_then_ball():
-    space = EngineeredGoalSpace(modular=True)
+    space = EngineeredGoalSpace(Arm2Balls(), modular=True)
     codes = space.encode(outcome_of([[0.1, 0.2]], [[0.3, 0.4]]))
     np.testing.assert_array_equal(codes, [[0.3, 0.4, 0.1, 0.2]])
     assert [m.dims for m in space.modules] == [(0, 1), (2, 3)]
+    assert [m.name for m in space.modules] == ["distractor", "ball"]
+    assert space.labels == ["distractor_x", "distractor_y", "ball_x", "ball_y"]
+    flat = EngineeredGoalSpace(Arm2Balls())
+    np.testing.assert_array_equal(flat.encode(outcome_of([[0.1, 0.2]], [[0.3, 0.4]])), [[0.3, 0.4, 0.1, 0.2]])
+    assert [m.dims for m in flat.modules] == [(0, 1, 2, 3)] and flat.dim == 4
 
 
 def test_learned_encoding_is_the_posterior_mean_of_the_observation(vae, data):
@@ -61,10 +66,12 @@ def test_kde_goal_sampler_follows_the_encodings(vae, data):
 def test_algorithms_check_the_model_kind(vae):
     env = Arm2Balls()
     assert build_goal_space("rge-vae", env, model=vae).name == "vae"
-    with pytest.raises(ValueError, match="rge-betavae needs a β-VAE"):
+    with pytest.raises(SettingError, match="rge-betavae needs a β-VAE") as info:
         build_goal_space("rge-betavae", env, model=vae)
-    with pytest.raises(ValueError, match="give it a model"):
+    assert info.value.setting == "model"
+    with pytest.raises(SettingError, match=r"^model None: rge-vae explores in a trained vae's .*give it one") as info:
         build_goal_space("rge-vae", env)
+    assert info.value.setting == "model"
     assert not build_goal_space("rge-online", env).fitted
 
 

@@ -1,102 +1,98 @@
-import json
+"""The in-memory history of a run: preallocated per-episode arrays, filled in order, laid out by the env's fields.
+
+The run format that writes and reads it is tested in tests/formats/test_run.py.
+"""
 
 import numpy as np
 import pytest
 
-from imgep.envs import Arm2BallsConfig
-from imgep.explorer import ExploreConfig
-from imgep.history import RunFormatError, load_history, load_run, save_history
-from imgep.runner import OutputFolderError, prepare_output, run_exploration
+from imgep.envs import Arm2Balls, Field, Outcome
+from imgep.history import History
+
+PHASES = ("bootstrap", "explore", "exploit")
+
+
+def outcome(n: int, start: float = 0.0) -> Outcome:
+    values = start + np.arange(n, dtype=float)
+    return Outcome({"ball": np.stack([values, -values], 1), "distractor": np.full((n, 2), start),
+                    "hand": np.zeros((n, 2)), "grasp_step": np.arange(n, dtype=np.int16)})  # fmt: skip
 
 
 @pytest.fixture
-def finished_run(tmp_path):
-    out = tmp_path / "run"
-    prepare_output(out, overwrite=False)
-    record = run_exploration(
-        algo="mge-efr", env_config=Arm2BallsConfig(), explore_config=ExploreConfig(episodes=350), seed=1, out=out
-    )
-    return out, record
+def history() -> History:
+    return History(10, 3, 4, outcome_fields=Arm2Balls.outcome_fields, phases=PHASES)
 
 
-def test_record_carries_everything_needed_to_rerun(finished_run):
-    out, record = finished_run
-    on_disk = json.loads((out / "run.json").read_text())
-    assert on_disk == record
-    assert record["status"] == "complete" and record["seed"] == 1 and record["controller"] == "dmp"
-    assert record["config"]["episodes"] == 350 and record["config"]["env"]["object_size"] == 0.1
-    assert {"numpy", "torch", "imgep", "python"} <= set(record["provenance"]["versions"])
-    assert "commit" in record["provenance"]["git"]
-    assert record["episodes_per_second"] > 0
-    assert record["coverage"]["grid"] == 30 and record["coverage"]["episodes"][-1] == 350
-    assert len(record["coverage"]["ratio"]) == len(record["coverage"]["episodes"])
+def test_columns_are_preallocated_from_the_declared_fields(history):
+    assert set(history.outcomes) == {"ball", "distractor", "hand", "grasp_step"}
+    assert history.outcomes["ball"].shape == (10, 2) and history.outcomes["grasp_step"].dtype == np.int16
+    assert history.params.shape == (10, 3) and history.encoding.shape == (10, 4) and history.size == 0
+    assert np.isnan(history.encoding).all() and np.isnan(history.goal).all() and (history.module == -1).all()
+    assert history.context_encoding is None and history.contexts == {}
 
 
-def test_history_round_trip_and_equal_lengths(finished_run):
-    out, record = finished_run
-    loaded, arrays = load_run(out)
-    assert {len(a) for name, a in arrays.items() if name != "phase_names"} == {350}
-    assert list(arrays["phase_names"]) == ["bootstrap", "explore", "exploit"]
-    assert arrays["params"].shape == (350, 56) and arrays["goal"].shape == (350, 4)
+def test_record_appends_rows_in_order(history):
+    rows = history.record(np.ones((2, 3)), outcome(2), np.zeros((2, 4)), phase="bootstrap")
+    assert rows == slice(0, 2) and history.size == 2
+    rows = history.record(np.full((3, 3), 2.0), outcome(3, 10.0), None, phase="explore", goal=np.array([0.5, -0.5]),
+                          dims=(2, 3), module=1)  # fmt: skip
+    assert rows == slice(2, 5) and history.size == 5
+    arrays = history.arrays()
+    assert list(arrays) == ["params", "ball", "distractor", "hand", "grasp_step", "encoding", "goal", "phase", "module"]
+    assert {len(a) for a in arrays.values()} == {5}
+    np.testing.assert_array_equal(arrays["params"][:, 0], [1, 1, 2, 2, 2])
+    np.testing.assert_array_equal(arrays["ball"][:, 0], [0, 1, 10, 11, 12])
+    np.testing.assert_array_equal(arrays["grasp_step"], [0, 1, 0, 1, 2])
+    np.testing.assert_array_equal(arrays["phase"], [0, 0, 1, 1, 1])  # indices into the phase names
+    np.testing.assert_array_equal(arrays["module"], [-1, -1, 1, 1, 1])
+    assert (arrays["encoding"][:2] == 0).all() and np.isnan(arrays["encoding"][2:]).all()  # None: not encoded yet
+    # the goal lands in the module's columns, the others stay NaN
+    np.testing.assert_array_equal(arrays["goal"][2:, 2:], np.tile([0.5, -0.5], (3, 1)))
+    assert np.isnan(arrays["goal"][2:, :2]).all() and np.isnan(arrays["goal"][:2]).all()
 
 
-def test_truncated_history_is_refused_with_its_name(finished_run):
-    out, _ = finished_run
-    path = out / "history.npz"
-    path.write_bytes(path.read_bytes()[:5000])
-    with pytest.raises(RunFormatError, match="history.npz: unreadable or truncated"):
-        load_history(path)
+def test_memory_does_not_grow_as_it_runs(history):
+    buffers = [history.params, *history.outcomes.values(), history.encoding, history.goal, history.phase]
+    for i in range(10):
+        history.record(np.zeros((1, 3)), outcome(1, i), np.zeros((1, 4)), phase="exploit")
+    assert history.size == 10
+    arrays = history.arrays()
+    assert all(np.shares_memory(a, b) for a, b in zip(
+        [arrays["params"], arrays["ball"], arrays["distractor"], arrays["hand"], arrays["grasp_step"],
+         arrays["encoding"], arrays["goal"], arrays["phase"]], buffers, strict=True))  # fmt: skip
 
 
-def test_tampered_history_fails_the_checksum(finished_run):
-    out, _ = finished_run
-    arrays = dict(np.load(out / "history.npz"))
-    arrays["ball"][0] += 0.1
-    save_history(out / "history.npz", {k: v for k, v in arrays.items() if k != "phase_names"})
-    with pytest.raises(RunFormatError, match="checksum"):
-        load_run(out)
+def test_outcome_returns_copies_of_the_recorded_rows(history):
+    history.record(np.zeros((4, 3)), outcome(4), None, phase="bootstrap")
+    got = history.outcome(slice(1, 3))
+    assert isinstance(got, Outcome) and len(got) == 2
+    np.testing.assert_array_equal(got.ball, [[1, -1], [2, -2]])
+    got.ball[:] = 99
+    assert history.outcomes["ball"][1, 0] == 1
 
 
-def test_incomplete_record_is_not_a_finished_run(finished_run):
-    out, record = finished_run
-    (out / "run.json").write_text(json.dumps({**record, "status": "running"}))
-    with pytest.raises(RunFormatError, match="not complete"):
-        load_run(out)
-    (out / "run.json").write_text("{not json")
-    with pytest.raises(RunFormatError, match="not a valid run record"):
-        load_run(out)
+def test_an_unknown_phase_is_refused(history):
+    with pytest.raises(ValueError):
+        history.record(np.zeros((1, 3)), outcome(1), None, phase="dreaming")
 
 
-def test_inconsistent_arrays_are_refused(tmp_path):
-    path = tmp_path / "history.npz"
-    good = {
-        "params": np.zeros((3, 5)), "ball": np.zeros((3, 2)), "distractor": np.zeros((3, 2)),
-        "hand": np.zeros((3, 2)), "grasp_step": np.zeros(3, np.int16), "encoding": np.zeros((3, 4)),
-        "goal": np.zeros((3, 4)), "phase": np.zeros(3, np.uint8), "module": np.zeros(3, np.int16),
-    }  # fmt: skip
-    save_history(path, good)
-    assert len(load_history(path)["ball"]) == 3
-    save_history(path, {**good, "ball": np.zeros((2, 2))})
-    with pytest.raises(RunFormatError, match="'ball' has shape"):
-        load_history(path)
-    save_history(path, {k: v for k, v in good.items() if k != "goal"})
-    with pytest.raises(RunFormatError, match="missing arrays goal"):
-        load_history(path)
+def test_context_fields_and_their_encoding_are_columns_too():
+    start = Field("ball_start", (2,))
+    history = History(4, 3, 2, outcome_fields=Arm2Balls.outcome_fields, phases=PHASES, context_fields=(start,),
+                      context_dim=2)  # fmt: skip
+    with_context = Outcome({**outcome(2).arrays, "ball_start": np.array([[0.1, 0.2], [0.3, 0.4]])})
+    history.record(np.zeros((2, 3)), with_context, np.zeros((2, 2)), phase="bootstrap", context_code=np.array([5, 6]))
+    arrays = history.arrays()
+    assert list(arrays)[5:7] == ["ball_start", "context_encoding"]
+    np.testing.assert_array_equal(arrays["ball_start"], [[0.1, 0.2], [0.3, 0.4]])
+    np.testing.assert_array_equal(arrays["context_encoding"], [[5, 6], [5, 6]])  # one code for all k episodes
+    assert "ball_start" not in history.outcome(slice(0, 2)).arrays  # the outcomes proper, without the context
 
 
-def test_output_folder_rules(tmp_path, finished_run):
-    out, _ = finished_run
-    with pytest.raises(OutputFolderError, match="not empty"):
-        prepare_output(out, overwrite=False)
-    other = tmp_path / "notes"
-    other.mkdir()
-    (other / "thesis.tex").write_text("precious")
-    with pytest.raises(OutputFolderError, match="not a run folder"):
-        prepare_output(other, overwrite=True)
-    assert (other / "thesis.tex").read_text() == "precious"
-    prepare_output(out, overwrite=True)
-    assert list(out.iterdir()) == []
-    afile = tmp_path / "file"
-    afile.write_text("x")
-    with pytest.raises(OutputFolderError, match="not a folder"):
-        prepare_output(afile, overwrite=False)
+def test_recording_past_the_capacity_is_refused():
+    history = History(2, 3, 0, outcome_fields=(Field("ball", (2,)),), phases=("bootstrap",))
+    outcome = Outcome({"ball": np.zeros((2, 2))})
+    history.record(np.zeros((2, 3)), outcome, None, phase="bootstrap")
+    with pytest.raises(ValueError, match="3 episodes exceed its capacity of 2"):
+        history.record(np.zeros((1, 3)), outcome.take(slice(0, 1)), None, phase="bootstrap")
+    assert history.size == 2

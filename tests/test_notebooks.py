@@ -6,6 +6,7 @@ import nbformat
 import pytest
 
 from imgep.cli import main
+from imgep.errors import ImgepError
 from imgep.notebooks import NotebookError, execute_notebook, inject_parameters, parameter_source
 
 NOTEBOOKS = sorted((Path(__file__).parents[1] / "notebooks").glob("*.ipynb"))
@@ -32,6 +33,10 @@ def notebook(tmp_path: Path, *sources: str, tag_first: bool = True) -> Path:
     return path
 
 
+def test_notebook_errors_are_imgep_errors():
+    assert issubclass(NotebookError, ImgepError)
+
+
 def test_parameters_are_injected_after_the_tagged_cell(tmp_path):
     nb = nbformat.read(notebook(tmp_path, "x = 1", "y = x + 1"), as_version=4)
     inject_parameters(nb, {"x": 5, "name": "a'b"})
@@ -54,7 +59,12 @@ def test_a_failing_notebook_names_itself_and_the_error_and_writes_nothing(tmp_pa
     with pytest.raises(NotebookError, match=r"n.ipynb: a cell failed: FileNotFoundError: data/paper/sim/results"):
         execute_notebook(path, {}, out)
     assert not out.exists()
-    assert main(["notebook", str(path), "--out", str(out)]) == 1
-    assert "a cell failed" in capsys.readouterr().err
-    assert main(["notebook", str(tmp_path / "missing.ipynb")]) == 1
+    assert main(["notebook", str(path), "--out", str(out)]) == 2  # a NotebookError is an ImgepError: exit 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith(f"error: imgep notebook: {path}: a cell failed: FileNotFoundError"), err
+    assert not out.exists()
+    assert main(["notebook", str(tmp_path / "missing.ipynb")]) == 2
+    missing = f"error: imgep notebook: {tmp_path / 'missing.ipynb'}: no such notebook"
+    assert capsys.readouterr().err.strip().splitlines()[-1] == missing
     assert main(["notebook", str(path), "--param", "novalue"]) == 2
+    assert "--param 'novalue': expected NAME=VALUE" in capsys.readouterr().err

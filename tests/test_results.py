@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from imgep.campaign import load_spec
-from imgep.executors import MANIFEST_FILE, run_campaign
-from imgep.history import load_run
+from imgep.executors import run_campaign
+from imgep.formats.manifest import MANIFEST_FILE, ManifestError
+from imgep.formats.run import load_run
 from imgep.results import (
     ResultsError,
     aggregate,
@@ -33,6 +34,7 @@ def campaign(tmp_path_factory):
 def test_aggregate_gathers_every_run_in_order(campaign, tmp_path):
     results = aggregate(campaign / MANIFEST_FILE)
     assert results["controllers"] == ["dmp"] and results["algorithms"] == ["rpe", "rge-efr"]
+    assert results["campaign"] == "r" and results["grid"] == 30
     entry = results["groups"]["dmp"]["rge-efr"]
     assert entry["seeds"] == [0, 1, 2] and entry["settings"]["bootstrap"] == 100
     record, arrays = load_run(campaign / entry["runs"][1])
@@ -70,14 +72,18 @@ def test_a_run_that_changed_since_the_manifest_is_refused(campaign, tmp_path):
         aggregate(tmp_path / MANIFEST_FILE)
 
 
-@pytest.mark.parametrize("content, message", [(None, "no campaign manifest"), ("{", "not a readable"),
-                                              ("[]", "not a campaign manifest")])  # fmt: skip
+@pytest.mark.parametrize("content, message", [(None, "no such campaign manifest (run the campaign first)"),
+                                              ("{", "not a valid campaign manifest"),
+                                              ("[]", "not a campaign manifest (no 'runs')"),
+                                              ('{"format": 1, "name": "r", "runs": []}',
+                                               "manifest format 1, expected 2")])  # fmt: skip
 def test_bad_manifests(tmp_path, content, message):
     path = tmp_path / MANIFEST_FILE
     if content is not None:
         path.write_text(content)
-    with pytest.raises(ResultsError, match=message):
+    with pytest.raises(ManifestError) as err:  # the manifest's own format refuses it, naming the file
         aggregate(path)
+    assert str(err.value).startswith(f"{path}: ") and message in str(err.value)
 
 
 def test_bad_results_files(tmp_path):

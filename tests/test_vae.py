@@ -1,7 +1,6 @@
-"""The goal-space VAE: architecture, loss schedules, training, determinism and the model file."""
+"""The goal-space VAE: architecture, loss schedules, training and determinism (its file: formats/test_model.py)."""
 
 import json
-import zipfile
 
 import numpy as np
 import pytest
@@ -9,15 +8,23 @@ import torch
 from torch import nn
 
 from imgep import vae
+from imgep.datasets import uniform_dataset
 from imgep.diagnostics import reconstruction_quality
-from imgep.vae import Architecture, ModelFormatError, TrainedVAE, VAEConfig
+from imgep.envs import Arm2Balls
+from imgep.formats.dataset import fingerprint_images
+from imgep.vae import Architecture, TrainedVAE, VAEConfig
 
 N_TRAIN, EPOCHS = 1024, 10  # 80 steps: enough for the ball (about 10 s on 2 cores)
 
 
+def uniform_images(n: int, seed: int) -> np.ndarray:
+    """Renders of ball and distractor positions uniform in [-1, 1]^4 (the "VAE" condition's data)."""
+    return uniform_dataset(Arm2Balls(), n, np.random.default_rng(seed))["images"]
+
+
 @pytest.fixture(scope="module")
 def images() -> np.ndarray:
-    return vae.sample_training_images(N_TRAIN, seed=0)
+    return uniform_images(N_TRAIN, seed=0)
 
 
 @pytest.fixture(scope="module")
@@ -30,27 +37,9 @@ def trained(images, epochs_seen) -> TrainedVAE:
     return vae.train_vae(images, VAEConfig(epochs=EPOCHS), seed=0, progress=epochs_seen.append)
 
 
-@pytest.fixture(scope="module")
-def saved(trained, tmp_path_factory):
-    path = tmp_path_factory.mktemp("model") / "vae.npz"
-    vae.save_vae(path, trained)
-    return path
-
-
 def untrained(latents: int = 10, seed: int = 0) -> TrainedVAE:
     config = VAEConfig(latents=latents)
     return TrainedVAE(vae.build_network(config.network(), torch.Generator().manual_seed(seed)), config, {})
-
-
-def rewrite(src, dst, edit_meta) -> None:
-    """Copy a model file, passing its parsed meta through ``edit_meta``; the weights are kept as they are."""
-    with np.load(src, allow_pickle=False) as npz:
-        entries = {k: npz[k] for k in npz.files}
-    meta = json.loads(str(entries["meta"]))
-    edit_meta(meta)
-    entries["meta"] = np.array(json.dumps(meta))
-    with open(dst, "wb") as f:
-        np.savez(f, **entries)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -150,15 +139,6 @@ def test_check_image_batch_names_expected_and_found(images):
         vae.train_vae(images[:4].astype(np.float32), VAEConfig(epochs=1), seed=0)
 
 
-def test_fingerprint_images(images):
-    fp = vae.fingerprint_images(images[:8])
-    assert fp == vae.fingerprint_images(images[:8].copy()) and len(fp) == 64
-    assert fp != vae.fingerprint_images(images[:8].reshape(8, 64, 192, 1))
-    changed = images[:8].copy()
-    changed[3, 10, 10, 0] ^= 1
-    assert fp != vae.fingerprint_images(changed)
-
-
 # ---------------------------------------------------------------------------------------------------------
 # training
 # ---------------------------------------------------------------------------------------------------------
@@ -167,7 +147,7 @@ def test_training_reduces_the_loss_and_reconstructs(trained, images, epochs_seen
     assert [e["epoch"] for e in epochs_seen] == list(range(1, EPOCHS + 1)) == [e["epoch"] for e in history]
     assert {"loss", "reconstruction", "kl", "epochs", "seconds"} <= set(epochs_seen[0])
     assert history[-1]["loss"] < 0.7 * history[0]["loss"]
-    report = reconstruction_quality(trained, vae.sample_training_images(200, seed=9))
+    report = reconstruction_quality(trained, uniform_images(200, seed=9))
     assert report["bce"] < 0.7 * history[0]["reconstruction"]
     assert report["bce"] < 0.1 * reconstruction_quality(untrained(), images[:200])["bce"]
     # the ball is drawn where it is in most held-out reconstructions (the distractor takes far longer to appear)
@@ -196,7 +176,7 @@ def test_reconstruction_quality_on_perfect_and_blank_reconstructions(images, mon
 def test_training_metadata(trained, images):
     meta = trained.training
     assert meta["n_images"] == N_TRAIN and meta["epochs"] == EPOCHS and meta["seed"] == 0
-    assert meta["images_sha256"] == vae.fingerprint_images(images)
+    assert meta["images_sha256"] == fingerprint_images(images)
     assert meta["threads"] >= 1 and meta["torch_version"] == torch.__version__
     assert meta["steps"] == EPOCHS * N_TRAIN // 128
     assert len(meta["kl_per_latent"]) == 10
@@ -204,7 +184,8 @@ def test_training_metadata(trained, images):
     assert sum(meta["kl_per_latent"]) == pytest.approx(trained.kl_per_latent(images).sum(), rel=1e-5)
     description = json.loads(json.dumps(trained.describe(), allow_nan=False))
     assert description["architecture"] == {"name": "cnn", "image_size": 64, "channels": 3, "latents": 10}
-    assert description["fingerprint"] == trained.fingerprint
+    assert description["fingerprint"] == trained.fingerprint == vae.weights_fingerprint(trained.state_arrays())
+    assert "format" not in description and "version" not in description  # the model file's meta holds them
 
 
 def test_same_seed_same_weights_and_global_state_restored(images):
@@ -219,10 +200,6 @@ def test_same_seed_same_weights_and_global_state_restored(images):
     assert torch.get_num_threads() == threads
     assert torch.are_deterministic_algorithms_enabled() == deterministic
     assert torch.equal(torch.random.get_rng_state(), rng_state)
-
-
-def test_bench_training_runs():
-    assert vae.bench_training(128, seed=1) > 0
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -250,87 +227,3 @@ def test_reconstruct_and_kl_per_latent(trained, images):
 def test_encode_rejects_bad_batches(trained, images):
     with pytest.raises(ValueError, match="uint8"):
         trained.encode(images[:2].astype(np.float32) / 255)
-
-
-# ---------------------------------------------------------------------------------------------------------
-# the model file
-# ---------------------------------------------------------------------------------------------------------
-def test_save_load_round_trip(trained, saved, images):
-    loaded = vae.load_vae(saved)
-    np.testing.assert_array_equal(loaded.encode(images[:32]), trained.encode(images[:32]))
-    assert loaded.fingerprint == trained.fingerprint
-    assert loaded.describe() == json.loads(json.dumps(trained.describe()))
-    assert loaded.config == trained.config and loaded.architecture == trained.architecture
-    with np.load(saved, allow_pickle=False) as npz:
-        assert "w/encoder.0.weight" in npz.files and npz["w/encoder.0.weight"].dtype == np.float32
-        meta = json.loads(str(npz["meta"]))
-    assert (meta["format"], meta["version"]) == (vae.FORMAT_NAME, vae.FORMAT_VERSION)
-
-
-def assert_refused(path, *fragments) -> None:
-    with pytest.raises(ModelFormatError) as info:
-        vae.load_vae(path)
-    message = str(info.value)
-    assert message.startswith(str(path)) and "\n" not in message
-    for fragment in fragments:
-        assert fragment in message
-
-
-def test_missing_file_is_refused(tmp_path):
-    assert_refused(tmp_path / "absent.npz", "no such model file")
-
-
-def test_truncated_file_is_refused(saved, tmp_path):
-    data = saved.read_bytes()
-    for cut in (len(data) // 2, len(data) - 10, 100):
-        path = tmp_path / f"cut{cut}.npz"
-        path.write_bytes(data[:cut])
-        assert_refused(path, "corrupt")
-
-
-def test_foreign_files_are_refused(tmp_path):
-    npz = tmp_path / "foreign.npz"
-    np.savez(npz, a=np.zeros(3))
-    assert_refused(npz, "no 'meta' entry")
-    other_zip = tmp_path / "other.zip"
-    with zipfile.ZipFile(other_zip, "w") as z:
-        z.writestr("readme.txt", "hello")
-    assert_refused(other_zip, "no 'meta' entry")
-    text = tmp_path / "notes.txt"
-    text.write_text("not a model\n")
-    assert_refused(text, "corrupt")
-    npy = tmp_path / "array.npy"
-    np.save(npy, np.zeros(3))
-    assert_refused(npy, "not an imgep VAE file")
-
-
-def test_wrong_format_or_version_is_refused(saved, tmp_path):
-    path = tmp_path / "edited.npz"
-    rewrite(saved, path, lambda m: m.update(format="other-model"))
-    assert_refused(path, "format 'other-model'")
-    rewrite(saved, path, lambda m: m.update(version=99))
-    assert_refused(path, "version 99")
-
-
-def test_mismatched_architecture_is_refused(saved, tmp_path):
-    path = tmp_path / "edited.npz"
-
-    def to_eight_latents(meta):
-        meta["architecture"]["latents"] = meta["config"]["latents"] = 8
-
-    rewrite(saved, path, to_eight_latents)
-    assert_refused(path, "8 latents", "shape (20, 256), expected (16, 256)")
-    rewrite(saved, path, lambda m: m["architecture"].update(name="robot"))
-    assert_refused(path, "unknown name 'robot'")
-
-
-def test_edited_weights_are_refused(saved, tmp_path):
-    with np.load(saved, allow_pickle=False) as npz:
-        entries = {k: npz[k] for k in npz.files}
-    entries["w/decoder.0.bias"] = entries["w/decoder.0.bias"] + 1
-    path = tmp_path / "edited.npz"
-    np.savez(path, **entries)
-    assert_refused(path, "weights sha256")
-    del entries["w/decoder.0.bias"]
-    np.savez(path, **entries)
-    assert_refused(path, "missing ['decoder.0.bias']")

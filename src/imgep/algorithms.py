@@ -5,7 +5,6 @@ benchmarks and figures all read them here."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import TYPE_CHECKING
 
 from imgep.errors import ImgepError, SettingError

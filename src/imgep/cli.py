@@ -196,7 +196,8 @@ def add_setting_flags(group, configs: list[type], *, skip: set[str], help: dict[
 
 def setting_flag(error: SettingError) -> UsageError:
     """A library SettingError as the command line says it: the setting becomes its flag."""
-    return UsageError(f"--{error.setting.replace('_', '-')} {error.value}: {error.reason}")
+    value = repr(error.value) if isinstance(error.value, str) else error.value
+    return UsageError(f"--{error.setting.replace('_', '-')} {value}: {error.reason}")
 
 
 def given(args: argparse.Namespace, config: type, skip: set[str] = frozenset()) -> dict:

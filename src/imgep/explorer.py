@@ -131,7 +131,8 @@ class Explorer:
         self.chooser: ModuleChooser | None = None  # built once the goal space's modules are known
         self._steps = self._schedule()
         self._pending: Proposal | None = None
-        self._parts: list[np.ndarray | None] = []  # codes told so far for the pending proposal
+        self._parts: list[tuple[Outcome, np.ndarray | None]] = []  # what was told so far of the pending proposal
+        self._start = 0  # its first row
         self._result: object = _NOTHING  # codes of the last completed proposal, not yet given to the schedule
         self._context: Outcome | None = None
 
@@ -157,35 +158,47 @@ class Explorer:
     def tell(self, outcome: Outcome, codes: np.ndarray | None = None) -> None:
         """Record the outcomes of the first k = len(outcome) episodes of the pending proposal.
 
-        ``codes`` (k, G) are their encodings when already known (a replayed log); otherwise they are computed.
+        ``codes`` (k, G) are their encodings when already known (a replayed log). The episodes of a proposal are
+        encoded together once it is complete, as one batch whatever pieces they were told in: a learned
+        encoder's floats may depend on the batch, and a resumed run must encode exactly as the uninterrupted one.
         """
         p = self._pending
         if p is None or not 0 < len(outcome) <= len(p):
             raise ValueError(f"tell: {len(outcome)} outcomes for a pending proposal of {len(p) if p else 0}")
         k = len(outcome)
-        fitted = self.goal_space is not None and self.goal_space.fitted
-        if not fitted:
-            codes = None
-        elif codes is None:
-            started = time.perf_counter()
-            codes = self.goal_space.encode(outcome)
-            self.timings["encode"] += time.perf_counter() - started
-        self.history.record(p.params[:k], outcome, codes, phase=p.phase, goal=p.goal, dims=p.dims, module=p.module,
+        if not self._parts:
+            self._start = self.history.size
+        self.history.record(p.params[:k], outcome, None, phase=p.phase, goal=p.goal, dims=p.dims, module=p.module,
                             context_code=p.context_code)  # fmt: skip
-        if codes is not None:
-            self.policy.add(p.params[:k], self._key(codes, p.context_code))
-        self._parts.append(codes)
+        self._parts.append((outcome, codes))
         if k < len(p):
             self._pending = p.rest(k)
             return
-        parts, self._parts, self._pending = self._parts, [], None
-        self._result = None if parts[0] is None else np.concatenate(parts)
+        rows = slice(self._start, self.history.size)
+        codes = self._encode(self._parts)
+        self._parts, self._pending = [], None
+        if codes is not None:
+            self.history.encoding[rows] = codes
+            self.policy.add(self.history.params[rows], self._key(codes, p.context_code))
+        self._result = codes
         if self.done:  # the schedule takes in the last result (the final interest update), then ends
             try:
-                self._steps.send(self._result)
+                self._steps.send(codes)
             except StopIteration:
                 return
             raise RuntimeError("the schedule proposed episodes beyond the budget")
+
+    def _encode(self, parts: list[tuple[Outcome, np.ndarray | None]]) -> np.ndarray | None:
+        """Encodings (k, G) of a complete proposal's outcomes; None while there is no fitted goal space."""
+        if self.goal_space is None or not self.goal_space.fitted:
+            return None
+        if all(codes is not None for _, codes in parts):
+            return np.concatenate([codes for _, codes in parts])
+        started = time.perf_counter()
+        outcome = parts[0][0] if len(parts) == 1 else Outcome.concat([outcome for outcome, _ in parts])
+        codes = self.goal_space.encode(outcome)
+        self.timings["encode"] += time.perf_counter() - started
+        return codes
 
     # ------------------------------------------------------------------------------------------------------
     # the loop and the replay

@@ -2,8 +2,8 @@
 
 One row per episode: the parameters, every outcome field the environment reports, the context fields (when the
 context varies; environments report them with the outcome) and the context's encoding, the outcome's encoding in
-the goal space, the goal targeted, the phase and the module. The layout depends only on the environment's declared fields (``imgep.envs.base``), never on a particular simulator;
-``imgep.formats.run`` writes and reads it.
+the goal space, the goal targeted, the phase and the module. The layout depends only on the environment's declared
+fields (``imgep.envs.base``), never on a particular simulator; ``imgep.formats.run`` writes and reads it.
 """
 
 from __future__ import annotations
@@ -59,6 +59,8 @@ class History:
         """Append k episodes (their outcome and context fields); ``goal`` (d,) lands in columns ``dims``; the
         context encoding (C,) applies to all k."""
         rows = slice(self.size, self.size + len(params))
+        if rows.stop > len(self.params):
+            raise ValueError(f"history: {rows.stop} episodes exceed its capacity of {len(self.params)}")
         self.params[rows] = params
         for name, column in self.outcomes.items():
             column[rows] = getattr(outcome, name)

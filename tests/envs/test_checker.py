@@ -2,13 +2,12 @@ import dataclasses
 
 import numpy as np
 import pytest
+from reacher import Reacher  # tests/envs/reacher.py (pytest puts this folder on the path)
 
 from imgep.cli import main
 from imgep.envs import ENVIRONMENTS, Arm2Balls, Outcome, make_env
 from imgep.envs.checker import check_env
 from imgep.errors import ImgepError
-
-from reacher import Reacher  # tests/envs/reacher.py (pytest puts this folder on the path)
 
 
 @pytest.mark.parametrize("name", sorted(ENVIRONMENTS))

@@ -7,7 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from imgep.envs.render import bench_render, render_human, render_observations
+from imgep.envs import Arm2BallsConfig
+from imgep.envs.arm2balls import arm_points
+from imgep.envs.render import render_human, render_observations
 
 YELLOW = (255, 255, 0)
 BLUE = (0, 0, 255)
@@ -179,6 +181,15 @@ def test_render_human() -> None:
     img = render_human(q, np.array([0.5, 0.5]), np.array([-0.5, 0.3]), goal=np.array([0.2, -0.4]))
     assert img.shape == (320, 320, 3) and img.dtype == np.uint8
     assert _green_mask(img).sum() > 50
+    # The arm's joints (the environment's link lengths by default) are drawn where the kinematics put them.
+    joints = arm_points(q, Arm2BallsConfig.link_lengths)
+    green = _green_mask(img)
+    for x, y in joints:
+        row, col = int(160 + 160 * y), int(160 + 160 * x)
+        assert green[row - 1 : row + 2, col - 1 : col + 2].all(), (x, y)
+    short = render_human(q, np.array([0.5, 0.5]), np.array([-0.5, 0.3]), link_lengths=(0.05,) * 7)
+    row, col = int(160 + 160 * joints[-1, 1]), int(160 + 160 * joints[-1, 0])
+    assert not _green_mask(short)[row - 1 : row + 2, col - 1 : col + 2].any()
     # Black background in a corner, yellow ball at its place (+y down: lower-right quadrant).
     assert not img[:5, :5].any()
     assert tuple(img[240, 240]) == YELLOW
@@ -188,7 +199,3 @@ def test_render_human() -> None:
     assert _green_mask(no_arm).sum() == 0
     with pytest.raises(ValueError, match="q"):
         render_human(np.zeros(3), np.zeros(2), np.zeros(2))
-
-
-def test_bench_render_runs() -> None:
-    assert bench_render(200, seed=1) > 0

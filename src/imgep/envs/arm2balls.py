@@ -20,7 +20,7 @@ import numpy as np
 
 from imgep.envs.base import Environment, Field, GoalModule, Outcome
 from imgep.errors import check_settings
-from imgep.primitives import Controller, make_controller
+from imgep.primitives import CONTROLLERS, Controller, make_controller
 
 WALK_CHUNK = 1024  # episodes of randomness drawn at once
 
@@ -49,6 +49,7 @@ class Arm2BallsConfig:
                 "distractor_bound": (self.distractor_bound > 0, "must be > 0"),
                 "n_steps": (self.n_steps > 0, "must be a positive integer"),
                 "link_lengths": (len(self.link_lengths) > 0 and min(self.link_lengths) > 0, "must all be > 0"),
+                "controller": (self.controller in CONTROLLERS, f"choose one of {', '.join(CONTROLLERS)}"),
             },
             self,
         )

@@ -1,0 +1,116 @@
+"""The model file format (imgep.formats.model): a trained VAE as one self-describing npz, and what it refuses."""
+
+import json
+import zipfile
+
+import numpy as np
+import pytest
+
+from imgep.errors import ImgepError
+from imgep.formats.model import FORMAT_NAME, FORMAT_VERSION, ModelFormatError, load_vae, save_vae
+from imgep.vae import weights_fingerprint
+
+
+@pytest.fixture(scope="module")
+def saved(small_vae, tmp_path_factory):
+    path = tmp_path_factory.mktemp("model") / "vae.npz"
+    assert save_vae(path, small_vae) == small_vae.fingerprint
+    return path
+
+
+def rewrite(src, dst, edit_meta) -> None:
+    """Copy a model file, passing its parsed meta through ``edit_meta``; the weights are kept as they are."""
+    with np.load(src, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    meta = json.loads(str(entries["meta"]))
+    edit_meta(meta)
+    entries["meta"] = np.array(json.dumps(meta))
+    with open(dst, "wb") as f:
+        np.savez(f, **entries)
+
+
+def test_save_load_round_trip(vae, saved, data):
+    images = data["images"]
+    loaded = load_vae(saved)
+    np.testing.assert_array_equal(loaded.encode(images[:32]), vae.encode(images[:32]))
+    assert loaded.fingerprint == vae.fingerprint
+    assert loaded.describe() == json.loads(json.dumps(vae.describe()))
+    assert loaded.config == vae.config and loaded.architecture == vae.architecture
+    assert loaded.training == json.loads(json.dumps(vae.training))
+    with np.load(saved, allow_pickle=False) as npz:
+        assert "w/encoder.0.weight" in npz.files and npz["w/encoder.0.weight"].dtype == np.float32
+        meta = json.loads(str(npz["meta"]))
+        weights = {k[2:]: npz[k] for k in npz.files if k.startswith("w/")}
+    assert (meta["format"], meta["version"]) == (FORMAT_NAME, FORMAT_VERSION)
+    assert meta["weights_sha256"] == weights_fingerprint(weights) == vae.fingerprint
+    assert meta["architecture"] == vae.describe()["architecture"] and meta["training"] == loaded.training
+
+
+def assert_refused(path, *fragments) -> None:
+    with pytest.raises(ModelFormatError) as info:
+        load_vae(path)
+    message = str(info.value)
+    assert message.startswith(str(path)) and "\n" not in message
+    for fragment in fragments:
+        assert fragment in message
+
+
+def test_missing_file_is_refused(tmp_path):
+    assert issubclass(ModelFormatError, ImgepError)
+    assert_refused(tmp_path / "absent.npz", "no such model file")
+
+
+def test_truncated_file_is_refused(saved, tmp_path):
+    data = saved.read_bytes()
+    for cut in (len(data) // 2, len(data) - 10, 100):
+        path = tmp_path / f"cut{cut}.npz"
+        path.write_bytes(data[:cut])
+        assert_refused(path, "corrupt")
+
+
+def test_foreign_files_are_refused(tmp_path):
+    npz = tmp_path / "foreign.npz"
+    np.savez(npz, a=np.zeros(3))
+    assert_refused(npz, "no 'meta' entry")
+    other_zip = tmp_path / "other.zip"
+    with zipfile.ZipFile(other_zip, "w") as z:
+        z.writestr("readme.txt", "hello")
+    assert_refused(other_zip, "no 'meta' entry")
+    text = tmp_path / "notes.txt"
+    text.write_text("not a model\n")
+    assert_refused(text, "corrupt")
+    npy = tmp_path / "array.npy"
+    np.save(npy, np.zeros(3))
+    assert_refused(npy, "not an imgep VAE file")
+
+
+def test_wrong_format_or_version_is_refused(saved, tmp_path):
+    path = tmp_path / "edited.npz"
+    rewrite(saved, path, lambda m: m.update(format="other-model"))
+    assert_refused(path, "format 'other-model'")
+    rewrite(saved, path, lambda m: m.update(version=99))
+    assert_refused(path, "version 99")
+
+
+def test_mismatched_architecture_is_refused(saved, tmp_path):
+    path = tmp_path / "edited.npz"
+
+    def to_eight_latents(meta):
+        meta["architecture"]["latents"] = meta["config"]["latents"] = 8
+
+    rewrite(saved, path, to_eight_latents)
+    assert_refused(path, "8 latents", "shape (20, 256), expected (16, 256)")
+    rewrite(saved, path, lambda m: m["architecture"].update(name="robot"))
+    assert_refused(path, "unknown name 'robot'")
+
+
+def test_edited_weights_are_refused(saved, tmp_path):
+    with np.load(saved, allow_pickle=False) as npz:
+        entries = {k: npz[k] for k in npz.files}
+    entries["w/decoder.0.bias"] = entries["w/decoder.0.bias"] + 1
+    path = tmp_path / "edited.npz"
+    np.savez(path, **entries)
+    assert_refused(path, "weights sha256")
+    del entries["w/decoder.0.bias"]
+    np.savez(path, **entries)
+    assert_refused(path, "missing ['decoder.0.bias']")
