@@ -55,16 +55,6 @@ def bench_training(n_images: int = 2048, *, seed: int = 0) -> float:
     return n_images / seconds[0]
 
 
-def bench_encode(model, n_images: int, *, calls: int = 200, seed: int = 0) -> float:
-    """Mean seconds per ``TrainedVAE.encode`` call on ``n_images`` uniform renders (after a warm-up)."""
-    images = uniform_renders(n_images, seed)
-    model.encode(images)
-    started = time.perf_counter()
-    for _ in range(calls):
-        model.encode(images)
-    return (time.perf_counter() - started) / calls
-
-
 def explorer(algo: str, episodes: int, seed: int, env: Arm2Balls | None = None, **goal_space_kwargs) -> Explorer:
     """A fresh explorer of ``algo`` with its own ExploreConfig (the algorithm's bootstrap rule); ``run`` seeds the
     environment itself."""

@@ -72,8 +72,9 @@ def test_outcome_returns_copies_of_the_recorded_rows(history):
 
 
 def test_an_unknown_phase_is_refused(history):
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="unknown phase 'dreaming'; its phases are bootstrap, explore, exploit"):
         history.record(np.zeros((1, 3)), outcome(1), None, phase="dreaming")
+    assert history.size == 0
 
 
 def test_context_fields_and_their_encoding_are_columns_too():

@@ -80,7 +80,7 @@ class ExploreConfig:
         )  # fmt: skip
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Proposal:
     """k episodes the explorer asks for, all with the same labels."""
 
@@ -162,20 +162,20 @@ class Explorer:
         encoded together once it is complete, as one batch whatever pieces they were told in: a learned
         encoder's floats may depend on the batch, and a resumed run must encode exactly as the uninterrupted one.
         """
-        p = self._pending
-        if p is None or not 0 < len(outcome) <= len(p):
-            raise ValueError(f"tell: {len(outcome)} outcomes for a pending proposal of {len(p) if p else 0}")
-        k = len(outcome)
+        p, k = self._pending, len(outcome)
+        n = 0 if p is None else p.params.shape[0]
+        if not 0 < k <= n:
+            raise ValueError(f"tell: {k} outcomes for a pending proposal of {n}")
         if not self._parts:
             self._start = self.history.size
         self.history.record(p.params[:k], outcome, None, phase=p.phase, goal=p.goal, dims=p.dims, module=p.module,
                             context_code=p.context_code)  # fmt: skip
         self._parts.append((outcome, codes))
-        if k < len(p):
+        if k < n:
             self._pending = p.rest(k)
             return
         rows = slice(self._start, self.history.size)
-        codes = self._encode(self._parts)
+        codes = self._encode(self._parts) if self.goal_space is not None else None
         self._parts, self._pending = [], None
         if codes is not None:
             self.history.encoding[rows] = codes
@@ -189,13 +189,18 @@ class Explorer:
             raise RuntimeError("the schedule proposed episodes beyond the budget")
 
     def _encode(self, parts: list[tuple[Outcome, np.ndarray | None]]) -> np.ndarray | None:
-        """Encodings (k, G) of a complete proposal's outcomes; None while there is no fitted goal space."""
-        if self.goal_space is None or not self.goal_space.fitted:
+        """Encodings (k, G) of a complete proposal's outcomes; None while the goal space is still to be fitted."""
+        if not self.goal_space.fitted:
             return None
-        if all(codes is not None for _, codes in parts):
+        if len(parts) == 1:
+            outcome, codes = parts[0]
+            if codes is not None:
+                return codes
+        elif all(codes is not None for _, codes in parts):
             return np.concatenate([codes for _, codes in parts])
+        else:
+            outcome = Outcome.concat([outcome for outcome, _ in parts])
         started = time.perf_counter()
-        outcome = parts[0][0] if len(parts) == 1 else Outcome.concat([outcome for outcome, _ in parts])
         codes = self.goal_space.encode(outcome)
         self.timings["encode"] += time.perf_counter() - started
         return codes
@@ -208,15 +213,15 @@ class Explorer:
         env = self.env
         done = self.history.outcome(slice(0, self.history.size)) if self.history.size else None
         env.seed(self.env_seed, after=done)
-        reported = self.history.size
+        reported, contextual, timings = self.history.size, self.config.contextual, self.timings
         while not self.done:
-            p = self.ask(env.context() if self.config.contextual else None)
+            p = self.ask(env.context() if contextual else None)
             started = time.perf_counter()
             if p.repeats is None:
                 outcome = env.rollout(p.params)
             else:
-                outcome = env.rerun(p.params, self.history.outcome(slice(p.repeats, p.repeats + 1)))
-            self.timings["rollout"] += time.perf_counter() - started
+                outcome = env.rerun(p.params, self.history.outcome(slice(p.repeats, p.repeats + 1), copy=False))
+            timings["rollout"] += time.perf_counter() - started
             self.tell(outcome)
             if progress and (p.phase == "bootstrap" or self.history.size - reported >= PROGRESS_EVERY):
                 reported = self.history.size
@@ -271,7 +276,6 @@ class Explorer:
             m = self.chooser.choose(self.rng)
             module = self.goal_space.modules[m]
             goal = module.sampler.sample(self.rng)
-            labels = {"goal": goal, "dims": module.dims, "module": m}
             left = cfg.episodes - self.history.size
             n_explore = min(cfg.n_explore, left)
             best = self._nearest(goal, module.dims)
@@ -279,15 +283,15 @@ class Explorer:
             if n_explore:
                 params = self._uniform(n_explore) if best is None else self.policy.perturb(best[0], n_explore, self.rng)
                 start = self.policy.size
-                codes = yield Proposal(params, "explore", **labels)
+                codes = yield Proposal(params, "explore", goal, module.dims, m)
                 best = self._nearest(goal, module.dims, start, best)
             n_exploit = min(cfg.n_exploit, left - n_explore)
             for i in range(n_exploit):
                 if best is None:
-                    codes = yield Proposal(self._uniform(1), "exploit", **labels)
+                    codes = yield Proposal(self._uniform(1), "exploit", goal, module.dims, m)
                 else:
                     params = self.policy.params[best[0]][None].copy()
-                    codes = yield Proposal(params, "exploit", repeats=best[0], **labels)
+                    codes = yield Proposal(params, "exploit", goal, module.dims, m, best[0])
                 if i + 1 < n_exploit:
                     best = self._nearest(goal, module.dims, self.policy.size - 1, best)
             # competence is judged on the last exploit episode, or on the block's best attempt if it had none

@@ -95,7 +95,8 @@ class EngineeredGoalSpace:
             self.modules = (Module("+".join(names), tuple(range(self.dim)), UniformBox(self.dim, low, high)),)
 
     def encode(self, outcome: Outcome) -> np.ndarray:
-        return np.concatenate([getattr(outcome, name).reshape(len(outcome), -1) for name in self.fields], axis=1)
+        n, arrays = len(outcome), outcome.arrays
+        return np.concatenate([arrays[name].reshape(n, -1) for name in self.fields], axis=1)
 
     def encode_context(self, context: Outcome) -> np.ndarray:
         """The context's float fields, concatenated: (N, C); C = 0 for an environment with a constant start."""

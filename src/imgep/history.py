@@ -43,6 +43,8 @@ class History:
         self.phase = np.empty(capacity, dtype=np.uint8)
         self.module = np.full(capacity, -1, dtype=np.int16)
         self.size = 0
+        self._columns = {**self.outcomes, **self.contexts}  # what record copies from an outcome
+        self._phase_codes = {name: i for i, name in enumerate(self.phases)}
 
     def record(
         self,
@@ -61,25 +63,29 @@ class History:
         rows = slice(self.size, self.size + len(params))
         if rows.stop > len(self.params):
             raise ValueError(f"history: {rows.stop} episodes exceed its capacity of {len(self.params)}")
+        code = self._phase_codes.get(phase)
+        if code is None:
+            raise ValueError(f"history: unknown phase {phase!r}; its phases are {', '.join(self.phases)}")
         self.params[rows] = params
-        for name, column in self.outcomes.items():
-            column[rows] = getattr(outcome, name)
-        for name, column in self.contexts.items():
-            column[rows] = getattr(outcome, name)
+        arrays = outcome.arrays
+        for name, column in self._columns.items():
+            column[rows] = arrays[name]
         if context_code is not None:
             self.context_encoding[rows] = context_code
         if encoding is not None:
             self.encoding[rows] = encoding
         if goal is not None:
             self.goal[rows, list(dims)] = goal
-        self.phase[rows] = self.phases.index(phase)
+        self.phase[rows] = code
         self.module[rows] = module
         self.size = rows.stop
         return rows
 
-    def outcome(self, rows: slice | np.ndarray) -> Outcome:
-        """The outcomes recorded in ``rows`` (copies)."""
-        return Outcome({name: column[rows].copy() for name, column in self.outcomes.items()})
+    def outcome(self, rows: slice | np.ndarray, *, copy: bool = True) -> Outcome:
+        """The outcomes recorded in ``rows`` (copies, or views of the history for a reader that only reads)."""
+        if copy:
+            return Outcome({name: column[rows].copy() for name, column in self.outcomes.items()})
+        return Outcome({name: column[rows] for name, column in self.outcomes.items()})
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The recorded episodes, one array per column, all of length ``size``, in the file's order."""

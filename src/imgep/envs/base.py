@@ -53,13 +53,12 @@ class GoalModule:
 class Outcome:
     """The results of N episodes: one array (N, ...) per field, read as attributes (``outcome.ball``)."""
 
-    __slots__ = ("arrays",)
+    __slots__ = ("arrays", "_n")
 
     def __init__(self, arrays: dict[str, np.ndarray]) -> None:
-        lengths = {len(a) for a in arrays.values()}
-        if len(lengths) > 1:
-            raise ValueError(f"outcome fields of different lengths: { {k: len(a) for k, a in arrays.items()} }")
+        """``arrays``: field name -> (N, ...) array, all of one length N (check_env checks environments keep it)."""
         self.arrays = arrays
+        self._n = next(iter(arrays.values())).shape[0] if arrays else 0
 
     def __getattr__(self, name: str) -> np.ndarray:
         try:
@@ -68,7 +67,7 @@ class Outcome:
             raise AttributeError(f"outcome has no field {name!r} (fields: {', '.join(self.arrays)})") from None
 
     def __len__(self) -> int:
-        return len(next(iter(self.arrays.values()))) if self.arrays else 0
+        return self._n
 
     def take(self, rows: slice | np.ndarray) -> Outcome:
         """The outcomes of ``rows``, copied."""
@@ -109,7 +108,7 @@ class Environment(ABC):
         """Run (N, P) parameters as the next N episodes, in order."""
 
     def rerun(self, params: np.ndarray, previous: Outcome) -> Outcome:
-        """Run again the (k, P) parameters that produced ``previous`` (k episodes), as the next k episodes."""
+        """Run again the (k, P) parameters that produced ``previous`` (k episodes, read only), as the next k."""
         return self.rollout(params)
 
     def context(self) -> Outcome:
