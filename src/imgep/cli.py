@@ -169,11 +169,28 @@ def build_parser() -> Parser:
 EXPLORE_HELP = {
     "bootstrap": "random episodes first (default: 100 EFR, 400 VAE, 2000 Online; RPE: all)",
     "noise": "σ of the perturbation, in parameter units",
-    "n_explore": "noisy episodes per goal",
-    "n_exploit": "greedy episodes per goal",
+    "n_explore": "block schedule: noisy episodes per goal",
+    "n_exploit": "block schedule: greedy episodes per goal",
+    "module_epsilon": "probability of a uniform module choice",
+    "interest_window": "EMA window of the learning-progress interest",
+    "interest_init": "initial interest of every module",
+    "competence_max": "competence is -min(distance, this)",
+    "chunk": "random episodes proposed at once",
     "schedule": "block (simulation) or episode (robot)",
+    "random_episodes": "episode schedule: probability of a random episode",
+    "exploit_probability": "episode schedule: probability of an exploit episode",
+    "contextual": "episode schedule: nearest neighbour on [context, outcome]",
 }
-ENV_HELP = {"object_size": "grasp radius", "controller": "motion primitive: dmp or rbf"}
+ENV_HELP = {
+    "object_size": "grasp radius",
+    "distractor_noise": "σ of the distractor's random-walk step",
+    "distractor_bound": "the distractor's walk is clipped to ±this",
+    "n_steps": "steps per episode",
+    "controller": "motion primitive: dmp or rbf",
+    "ball_render_radius": "drawn ball radius",
+    "distractor_render_radius": "drawn distractor radius",
+    "random_start": "the ball starts uniformly in [-0.9, 0.9]² each episode",
+}
 
 
 def add_setting_flags(group, configs: list[type], *, skip: set[str], help: dict[str, str]) -> None:
@@ -185,13 +202,15 @@ def add_setting_flags(group, configs: list[type], *, skip: set[str], help: dict[
             if f.name in skip or f.name in seen or not isinstance(f.default, (bool, int, float, str)):
                 continue
             seen.add(f.name)
-            flag, shown = "--" + f.name.replace("_", "-"), f"default: {f.default}"
-            text = f"{help[f.name]} ({shown})" if f.name in help else shown
+            default = {True: "yes", False: "no"}.get(f.default, f.default) if isinstance(f.default, bool) else f.default
+            flag, shown = "--" + f.name.replace("_", "-"), f"default: {default}"
+            text = help.get(f.name, shown) if "default" in help.get(f.name, "") else f"{help.get(f.name, '')} ({shown})"
             if isinstance(f.default, bool):
                 group.add_argument(flag, dest=f.name, type=bool_arg, metavar="{yes,no}", help=text)
             else:
                 kind = {int: int_arg, float: number_arg, str: str}[type(f.default)]
-                group.add_argument(flag, dest=f.name, type=kind, help=text)
+                metavar = {int: "N", float: "X", str: "NAME"}[type(f.default)]
+                group.add_argument(flag, dest=f.name, type=kind, metavar=metavar, help=text)
 
 
 def setting_flag(error: SettingError) -> UsageError:
