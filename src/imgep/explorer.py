@@ -90,8 +90,7 @@ class Proposal:
     dims: tuple[int, ...] = ()
     module: int = -1
     repeats: int | None = None  # the archived episode whose parameters these exactly are (for Environment.rerun)
-    context: Outcome | None = None  # the context it was proposed in (one row), contextual runs only
-    context_code: np.ndarray | None = None  # (C,)
+    context_code: np.ndarray | None = None  # (C,) the encoding of the context it was proposed in (contextual runs)
 
     def __len__(self) -> int:
         return len(self.params)
@@ -309,7 +308,7 @@ class Explorer:
             exploit = self.rng.random() < cfg.exploit_probability or self.chooser.interest[m] == 0
             module = self.goal_space.modules[m]
             goal = module.sampler.sample(self.rng)
-            context, context_code = self._current_context()
+            context_code = self._context_code()
             key_dims = tuple(range(c)) + tuple(c + d for d in module.dims)
             query = goal if context_code is None else np.concatenate([context_code, goal])
             best = self._nearest(query, key_dims)
@@ -322,7 +321,7 @@ class Explorer:
             else:
                 params = self.policy.perturb(best[0], 1, self.rng)
             codes = yield Proposal(params, "exploit" if exploit else "explore", goal, module.dims, m, repeats,
-                                   context, context_code)  # fmt: skip
+                                   context_code)  # fmt: skip
             if exploit:
                 self.chooser.update(m, goal, codes[-1][list(module.dims)])
 
@@ -330,16 +329,13 @@ class Explorer:
     # pieces
     # ------------------------------------------------------------------------------------------------------
     def _propose(self, params: np.ndarray, phase: str) -> Proposal:
-        context, context_code = self._current_context()
-        return Proposal(params, phase, context=context, context_code=context_code)
+        return Proposal(params, phase, context_code=self._context_code())
 
-    def _current_context(self) -> tuple[Outcome | None, np.ndarray | None]:
-        """The context given to ``ask`` and, once the goal space can encode it, its encoding (C,)."""
-        if not self.config.contextual:
-            return None, None
-        fitted = self.goal_space is not None and self.goal_space.fitted
-        code = self.goal_space.encode_context(self._context)[0] if fitted else None
-        return self._context, code
+    def _context_code(self) -> np.ndarray | None:
+        """The encoding (C,) of the context given to ``ask``, once the goal space can encode it (contextual runs)."""
+        if not self.config.contextual or self.goal_space is None or not self.goal_space.fitted:
+            return None
+        return self.goal_space.encode_context(self._context)[0]
 
     def _key(self, codes: np.ndarray, context_codes: np.ndarray | None) -> np.ndarray:
         """Nearest-neighbour keys (k, C + G): the encodings, after the context encodings when contextual."""
