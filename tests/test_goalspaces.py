@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from imgep.algorithms import build_goal_space
-from imgep.envs import Arm2Balls, Outcome
+from imgep.envs import Arm2Balls, Field, Outcome
 from imgep.errors import SettingError
 from imgep.explorer import ExploreConfig, Explorer
 from imgep.goalspaces import EngineeredGoalSpace, LearnedGoalSpace
@@ -107,3 +107,29 @@ def test_online_variant_trains_only_on_its_own_bootstrap(monkeypatch):
     assert space.trained_on == 200 and space.describe()["trained_on_bootstrap"] == 200
     assert not np.isnan(h["encoding"]).any()  # bootstrap episodes encoded once the model exists
     np.testing.assert_allclose(h["encoding"][:200], space.model.encode(expected), atol=1e-6)
+
+
+class CameraContextArm(Arm2Balls):
+    """Arm-2-Balls whose context is an image, as the robot's is (only its declared fields matter here)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.context_fields = (Field("context_image", (64, 64, 3), "uint8"),)
+
+
+def test_context_encodings_engineered_fields_and_learned_images(vae, data):
+    efr = EngineeredGoalSpace(Arm2Balls(random_start=True))
+    starts = np.array([[0.1, -0.2], [0.5, 0.3]])
+    assert efr.context_dim() == 2
+    np.testing.assert_array_equal(efr.encode_context(Outcome({"ball_start": starts})), starts)
+    assert EngineeredGoalSpace(Arm2Balls()).context_dim() == 0
+    images = data["images"][:3]
+    for modular in (False, True):
+        space = LearnedGoalSpace(CameraContextArm(), vae, modular=modular)
+        codes = space.encode_context(Outcome({"context_image": images}))
+        np.testing.assert_array_equal(
+            codes, space.encode(Outcome({"ball": data["ball"][:3], "distractor": data["distractor"][:3]}))
+        )
+        assert space.context_dim() == 10
+    with pytest.raises(SettingError, match="the context of arm2balls has none"):
+        LearnedGoalSpace(Arm2Balls(random_start=True), vae).context_dim()

@@ -185,7 +185,10 @@ class LearnedGoalSpace:
     def encode_context(self, context: Outcome) -> np.ndarray:
         """μ of the context's image field (N, dim); an environment whose context has no image cannot use it."""
         field = self._context_image()
-        return self.model.encode(getattr(context, field)) if len(context) else np.empty((0, self.dim))
+        if not len(context):
+            return np.empty((0, self.dim))
+        codes = self.model.encode(getattr(context, field))
+        return codes[:, self.latent_order] if self.modular else codes
 
     def context_dim(self) -> int:
         self._context_image()
