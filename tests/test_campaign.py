@@ -52,7 +52,7 @@ def test_seed_lists_and_model_paths(tmp_path):
     "text, message",
     [
         (BASE + "colour = 3\n", "unknown key 'colour'"),
-        (BASE.replace('"rpe", ', '"rpe", "rge-magic", '), "algorithms: unknown name 'rge-magic'"),
+        (BASE.replace('"rpe", ', '"rpe", "rge-magic", '), "algorithms: unknown algorithm 'rge-magic'"),
         (BASE.replace('"dmp", ', '"dmp", "pid", '), "controllers: unknown name 'pid'"),
         (BASE.replace("episodes = 500", "episodes = 0"), "episodes must be a positive integer"),
         (BASE.replace("seeds = 2", "seeds = [1, 1]"), "seeds must be a count or a list of distinct"),
@@ -94,3 +94,25 @@ def test_shipped_campaign_specs_parse():
         assert {"rpe", "rge-efr", "rge-vae", "rge-online"} <= set(spec.algorithms)
     paper = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim.toml")
     assert paper.seeds == tuple(range(20)) and paper.episodes == 10_000 and paper.controllers == ("dmp",)
+
+
+def test_an_algorithm_with_another_model_is_a_tagged_condition_with_its_own_model(tmp_path):
+    path = tmp_path / "t.toml"
+    path.write_text(
+        'name = "t"\nepisodes = 100\nseeds = 2\nalgorithms = ["rge-vae", "rge-vae@authors", "mge-betavae@authors"]\n'
+        '[models]\nvae = "m/vae.npz"\n"vae@authors" = "m/authors-vae.npz"\n"betavae@authors" = "m/authors-bvae.npz"\n'
+    )
+    spec = load_spec(path)
+    tasks = {(t.algo, t.seed): t for t in plan(spec, tmp_path / "root")}
+    assert tasks[("rge-vae@authors", 1)].model_path.endswith("m/authors-vae.npz")
+    assert tasks[("rge-vae", 0)].model_path.endswith("m/vae.npz")
+    assert tasks[("mge-betavae@authors", 0)].explore["bootstrap"] == 100  # the base algorithm's rules, budget-capped
+    assert tasks[("rge-vae@authors", 0)].out.endswith("runs/dmp/rge-vae@authors/seed00")
+    for algorithms, models, message in [
+        ('["rge-efr@authors"]', "", "only the algorithms of a trained model take a model tag"),
+        ('["rge-vae@authors"]', 'vae = "v.npz"', 'rge-vae@authors needs a trained model: add vae@authors = "FILE"'),
+        ('["rge-vae"]', '"gan@x" = "g.npz"', "unknown model 'gan@x'"),
+    ]:
+        path.write_text(f'name = "t"\nepisodes = 100\nseeds = 1\nalgorithms = {algorithms}\n[models]\n{models}\n')
+        with pytest.raises(CampaignSpecError, match=message):
+            load_spec(path)

@@ -43,7 +43,10 @@ def test_style_covers_the_paper_algorithms_and_falls_back_to_grey():
     assert set(COLORS) == set(ALGORITHMS)
     colors = list(COLORS.values())
     assert len(set(colors)) == len(colors) and UNKNOWN_COLOR not in colors
-    assert style("new-algo") == {"label": "new-algo", "color": UNKNOWN_COLOR}
+    assert style("new-algo") == {"label": "new-algo", "color": UNKNOWN_COLOR, "linestyle": "-"}
+    variant = style("rge-vae@authors")
+    assert variant["label"] == "RGE-VAE (authors)" and variant["linestyle"] == "--"
+    assert variant["color"] not in colors and variant == style("rge-vae@authors")
 
 
 def test_coverage_band_matches_numpy():

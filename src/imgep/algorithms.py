@@ -4,7 +4,7 @@ benchmarks and figures all read them here."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 from imgep.errors import ImgepError, SettingError
@@ -61,14 +61,22 @@ ALGORITHMS = {
 
 
 def get_algorithm(name: str) -> Algorithm:
-    try:
-        return ALGORITHMS[name]
-    except KeyError:
-        raise ImgepError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}") from None
+    """A named algorithm; ``ALGO@TAG`` is a model algorithm exploring with another model (e.g. published weights,
+    ``rge-vae@authors``): campaigns give it the model ``[models] "KIND@TAG"`` and figures label it ``LABEL (TAG)``."""
+    base, _, tag = name.partition("@")
+    if base not in ALGORITHMS:
+        raise ImgepError(f"unknown algorithm {base!r}; choose one of {', '.join(ALGORITHMS)}")
+    algo = ALGORITHMS[base]
+    if not tag:
+        return algo
+    if algo.model is None or not tag.replace("-", "").replace("_", "").isalnum():
+        raise ImgepError(f"{name!r}: only the algorithms of a trained model take a model tag (ALGO@TAG, TAG a word): "
+                         f"{', '.join(a.name for a in ALGORITHMS.values() if a.model)}")  # fmt: skip
+    return replace(algo, name=name, label=f"{algo.label} ({tag})", model=f"{algo.model}@{tag}")
 
 
 def model_kind(model) -> str:
-    """ "betavae" for a model trained with β > 1 or a capacity, else "vae"."""
+    """The kind of goal space a model is for: "betavae" when trained with β > 1 or a capacity, else "vae"."""
     return "betavae" if model.config.beta > 1 or model.config.capacity_max > 0 else "vae"
 
 
@@ -103,7 +111,8 @@ def build_goal_space(
         return LearnedGoalSpace(env, None, sampler=sampler, bound=bound, train_config=train_config, name="vae-online")
     if model is None:
         raise SettingError("model", None, f"{name} explores in a trained {algo.model}'s latent space: give it one")
-    if model_kind(model) != algo.model:
-        wanted = "a β-VAE (beta > 1 or a capacity)" if algo.model == "betavae" else "a plain VAE (beta 1, no capacity)"
+    kind = algo.model.partition("@")[0]
+    if model_kind(model) != kind:
+        wanted = "a β-VAE (beta > 1 or a capacity)" if kind == "betavae" else "a plain VAE (beta 1, no capacity)"
         raise SettingError("model", model.fingerprint[:12], f"{name} needs {wanted}; it has beta {model.config.beta}")
-    return LearnedGoalSpace(env, model, modular=algo.modular, sampler=sampler, bound=bound, name=algo.model)
+    return LearnedGoalSpace(env, model, modular=algo.modular, sampler=sampler, bound=bound, name=kind)

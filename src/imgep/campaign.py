@@ -29,7 +29,7 @@ import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
-from imgep.algorithms import ALGORITHMS, MODEL_KINDS, ONLINE_EPOCHS
+from imgep.algorithms import MODEL_KINDS, ONLINE_EPOCHS, get_algorithm
 from imgep.envs import ENVIRONMENTS
 from imgep.errors import ImgepError
 from imgep.explorer import ExploreConfig
@@ -128,7 +128,7 @@ def parse_spec(raw: dict, path: Path) -> CampaignSpec:
         raise fail(f"controllers: environment {env} has no choice of controller")
     else:
         controllers = (NO_CONTROLLER,)
-    algorithms = _names(raw["algorithms"], "algorithms", tuple(ALGORITHMS), fail)
+    algorithms = _algorithms(raw["algorithms"], fail)
     threads = _positive(raw.get("threads", 1), "threads", fail)
     models = _models(raw.get("models", {}), algorithms, fail)
     settings = _settings(raw.get("settings", {}), "[settings]", env, fail)
@@ -170,26 +170,38 @@ def _seeds(value: object, fail) -> tuple[int, ...]:
     return tuple(value)
 
 
-def _names(value: object, key: str, known: tuple[str, ...], fail) -> tuple[str, ...]:
+def _names(value: object, key: str, known: tuple[str, ...] | None, fail) -> tuple[str, ...]:
+    """A non-empty list of distinct names, each in ``known`` (any, when None)."""
     if not isinstance(value, list) or not value or not all(isinstance(v, str) for v in value):
         raise fail(f"{key} must be a non-empty list of names, got {value!r}")
     for v in value:
-        if v not in known:
+        if known is not None and v not in known:
             raise fail(f"{key}: unknown name {v!r}; known: {', '.join(known)}")
     if len(set(value)) != len(value):
         raise fail(f"{key}: a name appears twice in {value!r}")
     return tuple(value)
 
 
+def _algorithms(value: object, fail) -> tuple[str, ...]:
+    """The spec's algorithms: known names, or ALGO@TAG for a model algorithm exploring with model KIND@TAG."""
+    names = _names(value, "algorithms", None, fail)
+    for name in names:
+        try:
+            get_algorithm(name)
+        except ImgepError as exc:
+            raise fail(f"algorithms: {exc}") from None
+    return names
+
+
 def _models(value: object, algorithms: tuple[str, ...], fail) -> dict[str, str]:
     if not isinstance(value, dict):
         raise fail("[models] must be a table")
     for kind, path in value.items():
-        if kind not in MODEL_KINDS:
-            raise fail(f"[models]: unknown model {kind!r}; known: {', '.join(MODEL_KINDS)}")
+        if kind.partition("@")[0] not in MODEL_KINDS:
+            raise fail(f"[models]: unknown model {kind!r}; known: {', '.join(MODEL_KINDS)} (or KIND@TAG)")
         _string(path, f"[models] {kind}", fail)
     for algo in algorithms:
-        kind = ALGORITHMS[algo].model
+        kind = get_algorithm(algo).model
         if kind is not None and kind not in value:
             raise fail(f'{algo} needs a trained model: add {kind} = "FILE" under [models]')
     return dict(value)
@@ -208,7 +220,7 @@ def _settings(value: object, where: str, env: str, fail) -> dict:
 def _configs(spec: CampaignSpec, algo: str, controller: str) -> tuple[dict, ExploreConfig, dict]:
     """The resolved environment constants and explore config of one run, and its run-level settings."""
     merged = {**spec.settings, **spec.per_algorithm.get(algo, {})}
-    algorithm = ALGORITHMS[algo]
+    algorithm = get_algorithm(algo)
     env = {k: v for k, v in merged.items() if k in env_settings(spec.env)}
     if has_controller(spec.env):
         env["controller"] = controller
@@ -229,7 +241,7 @@ def resolve(root: Path, relative: str) -> str:
 
 def model_for(spec: CampaignSpec, algo: str) -> str | None:
     """The [models] entry algorithm ``algo`` explores with, or None."""
-    kind = ALGORITHMS[algo].model
+    kind = get_algorithm(algo).model
     return None if kind is None else spec.models[kind]
 
 

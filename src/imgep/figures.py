@@ -11,6 +11,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -18,7 +19,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Circle
 
-from imgep.algorithms import ALGORITHMS
+from imgep.algorithms import get_algorithm
+from imgep.errors import ImgepError
 from imgep.fileio import atomic_write
 
 # seaborn "colorblind" palette, hard-coded so that plotting does not import seaborn (which imports pyplot);
@@ -37,10 +39,22 @@ MOVED_TOL = 1e-6  # a point at least this far from the most common position coun
 PNG_DPI = 150
 
 
+VARIANT_COLORS = ("#fbafe4", "#949494", "#ece133")  # an ALGO@TAG condition (another model), in order of its tag
+VARIANT_LINESTYLE = "--"
+
+
 def style(algo: str) -> dict:
-    """Label (``imgep.algorithms``) and colour of ``algo``; an unknown name is its own label, in grey."""
-    known = ALGORITHMS.get(algo)
-    return {"label": known.label if known else algo, "color": COLORS.get(algo, UNKNOWN_COLOR)}
+    """Label (``imgep.algorithms``), colour and line style of ``algo``; an unknown name is its own label, in grey.
+    ``ALGO@TAG`` (the algorithm with another model) is drawn dashed, in a colour of its own."""
+    try:
+        label = get_algorithm(algo).label
+    except ImgepError:
+        return {"label": algo, "color": UNKNOWN_COLOR, "linestyle": "-"}
+    base, _, tag = algo.partition("@")
+    if not tag:
+        return {"label": label, "color": COLORS[base], "linestyle": "-"}
+    color = VARIANT_COLORS[zlib.crc32(tag.encode()) % len(VARIANT_COLORS)]
+    return {"label": label, "color": color, "linestyle": VARIANT_LINESTYLE}
 
 
 def to_jsonable(obj):
@@ -107,7 +121,8 @@ def plot_coverage_curves(
         band = coverage_band(coverage)
         st = style(algo)
         ax.fill_between(episodes, band["q25"], band["q75"], color=st["color"], alpha=0.25, linewidth=0)
-        ax.plot(episodes, band["mean"], color=st["color"], linewidth=1.5, label=f"{st['label']} (n={band['n']})")
+        ax.plot(episodes, band["mean"], color=st["color"], linestyle=st["linestyle"], linewidth=1.5,
+                label=f"{st['label']} (n={band['n']})")  # fmt: skip
         numbers["episodes"][algo] = episodes.astype(int).tolist()
         numbers["bands"][algo] = band
         if "runs" in curve:

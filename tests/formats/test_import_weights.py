@@ -67,3 +67,28 @@ def test_mismatched_foreign_and_unsafe_files_are_refused(tmp_path, network, data
     err = capsys.readouterr().err.strip()
     assert err.startswith("error: imgep import-weights:") and len(err.splitlines()) == 1
     assert not (tmp_path / "m.npz").exists()
+
+
+def test_imported_weights_explore_beside_our_own_model_in_one_campaign(tmp_path, capsys):
+    """A state dict saved from our own trained model, imported and run as rge-vae@copy, explores exactly as the
+    model it came from; both conditions are listed, each under its label."""
+    from imgep.algorithms import get_algorithm
+
+    data, root = tmp_path / "d.npz", tmp_path / "root"
+    assert main(["dataset", "--n", "256", "--out", str(data)]) == 0
+    assert main(["train-vae", "--data", str(data), "--epochs", "1", "--threads", "1", "--no-progress",
+                 "--out", str(root / "vae.npz")]) == 0  # fmt: skip
+    torch.save(load_vae(root / "vae.npz").network.state_dict(), tmp_path / "copy.pth")
+    assert main(["import-weights", str(tmp_path / "copy.pth"), "--kind", "vae", "--data", str(data),
+                 "--out", str(root / "copy.npz")]) == 0  # fmt: skip
+    spec = tmp_path / "s.toml"
+    spec.write_text('name = "s"\nepisodes = 600\nseeds = 2\nalgorithms = ["rge-vae", "rge-vae@copy"]\nthreads = 1\n'
+                    '[models]\nvae = "vae.npz"\n"vae@copy" = "copy.npz"\n')  # fmt: skip
+    assert main(["campaign", str(spec), "--root", str(root)]) == 0
+    assert main(["aggregate", str(root / "campaign.json"), "--out", str(tmp_path / "r.json")]) == 0
+    import json
+
+    group = json.loads((tmp_path / "r.json").read_text())["groups"]["dmp"]
+    assert group["rge-vae@copy"]["history_sha256"] == group["rge-vae"]["history_sha256"]
+    assert group["rge-vae@copy"]["settings"]["model_fingerprint"] == group["rge-vae"]["settings"]["model_fingerprint"]
+    assert get_algorithm("rge-vae@copy").label == "RGE-VAE (copy)"
