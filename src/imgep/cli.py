@@ -230,7 +230,8 @@ def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
     algorithm = get_algorithm(args.algo)
     env_cls = ENVIRONMENTS[args.env]
     env_names = {f.name for f in fields(env_cls.Config)}
-    all_env = {f.name for cls in ENVIRONMENTS.values() for f in fields(cls.Config)} - set(fields_of(ExploreConfig))
+    explorer_names = {f.name for f in fields(ExploreConfig)}  # a flag both configs have is the explorer's
+    all_env = {f.name for cls in ENVIRONMENTS.values() for f in fields(cls.Config)} - explorer_names
     foreign = sorted(n for n in all_env - env_names if getattr(args, n, None) is not None)
     if foreign:
         raise UsageError(f"--{foreign[0].replace('_', '-')}: not a constant of environment {args.env}")
@@ -246,10 +247,6 @@ def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
     except SettingError as exc:
         raise setting_flag(exc) from None
     return env_config, explore
-
-
-def fields_of(config: type) -> list[str]:
-    return [f.name for f in fields(config)]
 
 
 def cmd_explore(args: argparse.Namespace) -> int:

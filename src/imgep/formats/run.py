@@ -2,8 +2,8 @@
 
 Both are written atomically and ``run.json`` last: a folder without it, or whose record does not say
 ``"status": "complete"``, is not a finished run. The history's columns are ``params``, the environment's outcome
-fields (listed in the record's ``outcome_fields``), ``context_<field>`` and ``context_encoding`` where the
-context varies, ``encoding``, ``goal``, ``phase`` (an index into ``phase_names``) and ``module``.
+fields and, where the context varies, its context fields (all listed in the record's ``outcome_fields``) and
+``context_encoding``, ``encoding``, ``goal``, ``phase`` (an index into ``phase_names``) and ``module``.
 """
 
 from __future__ import annotations
@@ -57,7 +57,10 @@ def prepare_output(out: Path, overwrite: bool) -> None:
     if overwrite:
         (out / RECORD_FILE).unlink(missing_ok=True)  # the old run stops looking complete before anything else
         for stale in out.iterdir():
-            shutil.rmtree(stale) if stale.is_dir() else stale.unlink()
+            if stale.is_dir():
+                shutil.rmtree(stale)
+            else:
+                stale.unlink()
 
 
 def save_history(path: Path, arrays: dict[str, np.ndarray], phases: tuple[str, ...]) -> str:
