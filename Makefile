@@ -28,16 +28,17 @@ D := $(DATA)/$(PROFILE)
 FIGURES ?= $(if $(filter paper,$(PROFILE)),figures,figures/$(PROFILE))
 REPORT ?= $(if $(filter paper,$(PROFILE)),paper/REPRODUCTION.md,paper/REPRODUCTION-$(PROFILE).md)
 CLAIMS := paper/claims.toml
-PRIMARY := $(firstword $(CAMPAIGNS))
 
 DATASET := $(D)/datasets/uniform.npz
-MODELS := $(D)/models/vae.npz $(D)/models/betavae.npz
+MODELS := $(D)/models/betavae.npz $(D)/models/vae.npz
 RESULTS := $(foreach c,$(CAMPAIGNS),$(D)/$(c)/results.json)
 FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/fig5_coverage_$(c).json $(FIGURES)/fig7_sim_scatter_$(c).json) \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/stats/welch_$(c).csv)
+# run a recipe's command timed into the build's log ($(D)/build-times.jsonl), for the critical path
+TIMED = $(PY) -m imgep.buildtimes record $(D)/build-times.jsonl $@ $^ --
 # run a notebook headlessly: $(call notebook,NOTEBOOK,EXECUTED-COPY-NAME,EXTRA-PARAMS)
-notebook = $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
+notebook = $(TIMED) $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
   --out $(FIGURES)/notebooks/$(2).ipynb
 
 .PHONY: FORCE help setup figures build-figures test lint bench clean-results
@@ -58,26 +59,31 @@ $(STAMP): environment.lock pyproject.toml
 
 # the main job: sets up the environment first, then builds with JOBS parallel steps
 figures: $(STAMP)
-	@$(MAKE) --no-print-directory -j$(JOBS) build-figures
+	@start=$$(date +%s); $(MAKE) --no-print-directory -j$(JOBS) build-figures && \
+	  $(PY) -m imgep.buildtimes critical-path $(D)/build-times.jsonl --since $$start
 build-figures: $(REPORT)
 	@echo "report: $(REPORT); figures: $(FIGURES)/"
 
 $(DATASET): $(PROFILE_FILE) | $(STAMP)
-	$(IMGEP) dataset --env arm2balls --n $(DATASET_N) --seed 0 --out $@ --overwrite
+	$(TIMED) $(IMGEP) dataset --env arm2balls --n $(DATASET_N) --seed 0 --out $@ --overwrite
 
 # one torch thread per training, whatever -j says: the weights depend on the thread count
 $(D)/models/vae.npz: $(DATASET) $(PROFILE_FILE)
-	$(IMGEP) train-vae --data $< --preset vae --epochs $(VAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
+	$(TIMED) $(IMGEP) train-vae --data $< --preset vae --epochs $(VAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
 $(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
-	$(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
+	$(TIMED) $(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
 
 # A campaign checks every run on each build (FORCE) and re-runs the missing, corrupt or stale ones; campaign.json
 # is rewritten only when what it lists changes, so a re-run that restores identical data rebuilds nothing after it.
-$(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS) FORCE
-	$(IMGEP) campaign $< --root $(@D) --workers $(WORKERS)
+# The runs that need no trained model (RPE, EFR, Online) start at once, beside the model trainings.
+$(D)/%/model-free.done: campaigns/$(PROFILE)/%.toml | $(STAMP)
+	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers 1 --model-free-only
+	touch $@
+$(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS) $(D)/%/model-free.done FORCE
+	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers $(WORKERS)
 FORCE:
 $(D)/%/results.json: $(D)/%/campaign.json
-	$(IMGEP) aggregate $< --out $@
+	$(TIMED) $(IMGEP) aggregate $< --out $@
 
 $(FIGURES)/fig1_environment.json: notebooks/01_environment_and_primitives.ipynb | $(STAMP)
 	$(call notebook,$<,01_environment_and_primitives)
@@ -91,8 +97,8 @@ $(FIGURES)/stats/welch_%.csv: notebooks/05_statistics.ipynb $(D)/%/results.json 
 	$(call notebook,$<,05_statistics-$*,--param campaign=$* --param claims=$(CLAIMS))
 
 $(REPORT): $(CLAIMS) $(FIGS)
-	$(IMGEP) report --claims $(CLAIMS) --results $(D)/$(PRIMARY)/results.json \
-	  --stats $(FIGURES)/stats/welch_$(PRIMARY).csv --figures $(FIGURES) --out $@
+	$(TIMED) $(IMGEP) report --claims $(CLAIMS) $(foreach c,$(CAMPAIGNS),--campaign $(D)/$(c)/results.json \
+	  $(FIGURES)/stats/welch_$(c).csv) --figures $(FIGURES) --out $@
 
 test: $(STAMP)
 	$(PY) -m pytest

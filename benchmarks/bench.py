@@ -45,14 +45,18 @@ def bench_render(n: int = 10_000, *, seed: int = 0) -> float:
     return n / best
 
 
-def bench_training(n_images: int = 2048, *, seed: int = 0) -> float:
-    """Training throughput in images/s: one epoch of the default config on uniform renders (rendering excluded)."""
-    from imgep.vae import VAEConfig, train_vae
+def bench_training(n_images: int = 4096, *, seed: int = 0) -> dict[str, float]:
+    """Training throughput in images/s on one core: one epoch of the VAE recipe, in bfloat16 and in float32."""
+    from imgep.vae import preset, train_vae
 
     images = uniform_renders(n_images, seed)
-    seconds: list[float] = []
-    train_vae(images, VAEConfig(epochs=1), seed=seed, progress=lambda stats: seconds.append(stats["seconds"]))
-    return n_images / seconds[0]
+    rates = {}
+    for precision in ("bfloat16", "float32"):
+        seconds: list[float] = []
+        config = preset("vae", epochs=1, threads=1, precision=precision)
+        train_vae(images, config, seed=seed, progress=lambda stats, s=seconds: s.append(stats["seconds"]))
+        rates[precision] = n_images / seconds[0]
+    return rates
 
 
 def explorer(algo: str, episodes: int, seed: int, env: Arm2Balls | None = None, **goal_space_kwargs) -> Explorer:
@@ -94,9 +98,10 @@ def learned_goal_space_rates(model_path: str | None) -> None:
     from imgep.formats.model import load_vae
     from imgep.vae import preset, train_vae
 
-    rate = bench_training(2048)
-    print(f"{'VAE training, 2048 images, 1 epoch':34s} {rate:10,.0f}/s {rate / 1000:9.1f}x {1:7.0f}x  "
-          f"{'ok' if rate >= 1000 else 'BELOW TARGET'}  (authors: ~1,000 images/s)")  # fmt: skip
+    for precision, rate in bench_training().items():
+        label = f"VAE training, 1 core, {precision}"
+        verdict = "ok" if rate >= 1000 else "BELOW TARGET"
+        print(f"{label:34s} {rate:10,.0f}/s {'':>10s} {'1,000/s':>8s}  {verdict}  (the recipe: batch 32)")
     if model_path:
         model, origin = load_vae(model_path), model_path
     else:  # speed does not depend on how well the model is trained

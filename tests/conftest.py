@@ -27,10 +27,14 @@ def uniform_data() -> dict[str, np.ndarray]:
 
 @pytest.fixture(scope="session")
 def small_vae(uniform_data):
-    """A VAE trained briefly on ``uniform_data`` (about 10 s on 2 cores): crude, but its latents carry the scene."""
+    """A VAE trained briefly on ``uniform_data`` (about 10 s on 2 cores): crude, but its latents carry the ball.
+
+    Large batches from the mean-colour output bias draw the ball within 200 steps; the recipe needs thousands.
+    """
     from imgep.vae import preset, train_vae
 
-    return train_vae(uniform_data["images"], preset("vae", epochs=12), seed=0)
+    config = preset("vae", epochs=12, batch_size=128, output_bias_init=True)
+    return train_vae(uniform_data["images"], config, seed=0)
 
 
 @pytest.fixture

@@ -4,6 +4,7 @@ from pathlib import Path
 
 import pytest
 
+from imgep.algorithms import ONLINE_EPOCHS
 from imgep.campaign import CampaignSpecError, load_spec, plan
 
 BASE = """
@@ -28,7 +29,7 @@ def test_a_spec_plans_every_run_with_its_settings(tmp_path):
     assert len(tasks) == 2 * 3 * 2
     by = {t.label: t for t in tasks}
     assert by["rbf/rge-online/seed01"].explore["bootstrap"] == 300
-    assert by["rbf/rge-online/seed01"].online_epochs == 30  # the package default, stated in the task
+    assert by["rbf/rge-online/seed01"].online_epochs == ONLINE_EPOCHS  # the package default, stated in the task
     assert by["dmp/rge-efr/seed00"].explore["bootstrap"] == 100  # the family's bootstrap
     assert by["dmp/rpe/seed00"].explore["bootstrap"] == 500  # RPE: every episode is random
     assert all(t.explore["noise"] == 0.1 and t.explore["episodes"] == 500 for t in tasks)
@@ -46,6 +47,15 @@ def test_seed_lists_and_model_paths(tmp_path):
     vae_tasks = [t for t in tasks if t.algo == "rge-vae"]
     assert {t.model_path for t in vae_tasks} == {str(tmp_path / "models" / "v.npz")}
     assert all(t.model_path is None for t in tasks if t.algo != "rge-vae")
+
+
+def test_an_algorithm_may_have_its_own_seeds(tmp_path):
+    spec = load_spec(write(tmp_path, BASE + "[algorithm.rge-online]\nseeds = 1\nonline_epochs = 2\n"))
+    seeds = {(t.algo, t.seed) for t in plan(spec, tmp_path / "root")}
+    assert {s for a, s in seeds if a == "rge-online"} == {0} and {s for a, s in seeds if a == "rpe"} == {0, 1}
+    assert spec.per_algorithm["rge-online"] == {"online_epochs": 2}  # seeds is not an explorer setting
+    with pytest.raises(CampaignSpecError, match=r"\[algorithm.rge-online\] seeds must be a count"):
+        load_spec(write(tmp_path, BASE + "[algorithm.rge-online]\nseeds = 0\n"))
 
 
 @pytest.mark.parametrize(
@@ -91,9 +101,12 @@ def test_shipped_campaign_specs_parse():
     assert {p.parent.name for p in specs} >= {"paper", "quick", "tiny"}
     for path in specs:
         spec = load_spec(path)
-        assert {"rpe", "rge-efr", "rge-vae", "rge-online"} <= set(spec.algorithms)
+        assert {"rpe", "rge-efr", "rge-vae", "mge-efr"} <= set(spec.algorithms)
     paper = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim.toml")
     assert paper.seeds == tuple(range(20)) and paper.episodes == 10_000 and paper.controllers == ("dmp",)
+    assert paper.seeds_of("rge-online") == tuple(range(5))  # the simulated Online extra, sized
+    rbf = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim-rbf.toml")
+    assert rbf.seeds == tuple(range(20)) and rbf.controllers == ("rbf",)
 
 
 def test_an_algorithm_with_another_model_is_a_tagged_condition_with_its_own_model(tmp_path):

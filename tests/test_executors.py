@@ -4,15 +4,19 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from imgep import executors
 from imgep.campaign import load_spec, plan
+from imgep.datasets import uniform_dataset
+from imgep.envs import Arm2Balls
 from imgep.errors import ImgepError
 from imgep.executors import run_campaign, run_state
 from imgep.formats.manifest import LAST_RUN_FILE, MANIFEST_FILE, MANIFEST_FORMAT, load_manifest
-from imgep.formats.model import ModelFormatError
+from imgep.formats.model import ModelFormatError, save_vae
 from imgep.formats.run import RECORD_FILE
+from imgep.vae import VAEConfig, train_vae
 
 SPEC = """
 name = "t"
@@ -155,6 +159,23 @@ def test_model_files_are_checked_before_anything_runs(tmp_path, capsys):
     assert main(["campaign", str(path), "--root", str(tmp_path / "root")]) == 2  # a bad model is bad input
     assert f"error: imgep campaign: {path}: [models] " in capsys.readouterr().err
     assert not (tmp_path / "root" / "runs").exists()
+
+
+def test_model_free_runs_go_first_and_the_full_campaign_then_runs_only_the_rest(tmp_path):
+    path = tmp_path / "v.toml"
+    text = SPEC.split("[algorithm")[0].replace('"mge-efr", "rge-online"]', '"rge-vae"]')
+    text = text.replace("seeds = 2", "seeds = 1")
+    path.write_text(text + '[models]\nvae = "vae.npz"\n')
+    root = tmp_path / "root"  # no model yet: the model-free runs need none
+    assert run_campaign(load_spec(path), root, model_free_only=True, log=quiet) is None
+    assert sorted(p.parent.name for p in (root / "runs" / "dmp").glob("*/seed00")) == ["rge-efr", "rpe"]
+    assert not (root / MANIFEST_FILE).exists()
+    images = uniform_dataset(Arm2Balls(), 64, np.random.default_rng(0))["images"]
+    save_vae(root / "vae.npz", train_vae(images, VAEConfig(epochs=1, threads=1), seed=0))
+    lines = []
+    manifest = run_campaign(load_spec(path), root, log=lines.append)
+    assert manifest["executed"] == 1 and len(manifest["runs"]) == 3  # only rge-vae was left
+    assert any("2 already finished, 1 to run" in line for line in lines)
 
 
 def test_campaign_cli(spec, tmp_path, capsys):

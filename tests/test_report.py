@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from imgep.metrics import reachable_ratio
-from imgep.report import ClaimsError, build_report, evaluate, load_claims
+from imgep.report import ClaimsError, _undecided, build_report, evaluate, load_claims
 from imgep.results import write_results
 from imgep.stats import pairwise_tests, write_tables
 
@@ -63,6 +63,20 @@ def test_verdicts_follow_the_data():
     assert evaluate({"test": "robot"}, results, welch, "dmp")["verdict"] == "pending"
 
 
+def test_too_few_runs_decide_only_a_significant_difference():
+    rng = np.random.default_rng(0)
+    results = results_with({"rpe": list(0.5 + 0.01 * rng.standard_normal(5)),
+                            "rge-efr": list(0.6 + 0.01 * rng.standard_normal(5)),
+                            "rge-vae": list(0.6 + 0.01 * rng.standard_normal(5))})  # fmt: skip
+    welch = welch_rows(results, [("rge-efr", "rpe"), ("rge-vae", "rge-efr")])
+    greater = {"test": "greater", "a": "rge-efr", "b": "rpe", "alpha": 0.01}
+    assert evaluate(greater, results, welch, "dmp", min_runs=20)["verdict"] == "reproduced"
+    similar = {"test": "similar", "a": "rge-vae", "b": "rge-efr", "alpha": 0.01}
+    few = evaluate(similar, results, welch, "dmp", min_runs=20)
+    assert few["verdict"] == "undecided" and "fewer than 20 runs" in few["ours"]
+    assert evaluate(similar, results, welch, "dmp", min_runs=5)["verdict"] == "reproduced"
+
+
 def test_reachable_and_slope_change():
     results = results_with({"rpe": [0.5, 0.5], "rge-online": [0.6, 0.6]},
                            online_curve=np.interp(EPISODES, [0, 2000, 4000], [0, 0.2, 0.6]))  # fmt: skip
@@ -98,37 +112,73 @@ def test_bad_claims_files(tmp_path, text, message):
         load_claims(path)
 
 
-def test_build_report_links_the_evidence_and_refuses_missing_figures(tmp_path):
-    finals = {"rpe": [0.5, 0.51, 0.49], "rge-efr": [0.6, 0.62, 0.61], "rge-vae": [0.6, 0.59, 0.63],
-              "rge-online": [0.55, 0.56, 0.57], "mge-efr": [0.7, 0.72, 0.71]}  # fmt: skip
+def write_campaign(tmp_path, finals, name="sim", controller="dmp"):
+    """A campaign's results file and Welch table; returns the (results, stats) pair build_report takes."""
     results = results_with(finals)
-    write_results(tmp_path / "data" / "results.json", results)
-    claims = load_claims(ROOT / "paper" / "claims.toml")
-    pairs = [p for p in claims["pairs"] if p[0] in finals and p[1] in finals]
+    results["campaign"], results["controllers"] = name, [controller]
+    results["groups"] = {controller: results["groups"]["dmp"]}
+    write_results(tmp_path / "data" / name / "results.json", results)
+    pairs = [p for p in load_claims(ROOT / "paper" / "claims.toml")["pairs"] if p[0] in finals and p[1] in finals]
     rows = pairwise_tests({a: np.array(v) for a, v in finals.items()}, pairs, n_boot=500)
-    figures = tmp_path / "figures"
-    write_tables(rows, figures / "stats" / "welch_sim.csv", figures / "stats" / "welch_sim.md")
-    args = (ROOT / "paper" / "claims.toml", tmp_path / "data" / "results.json", figures / "stats" / "welch_sim.csv",
-            figures, tmp_path / "paper" / "REPRODUCTION.md")  # fmt: skip
+    stats = tmp_path / "figures" / "stats" / f"welch_{name}.csv"
+    write_tables(rows, stats, stats.with_suffix(".md"))
+    return tmp_path / "data" / name / "results.json", stats
+
+
+FINALS = {"rpe": [0.5, 0.51, 0.49], "rge-efr": [0.6, 0.62, 0.61], "rge-vae": [0.6, 0.59, 0.63],
+          "rge-online": [0.55, 0.56, 0.57], "mge-efr": [0.7, 0.72, 0.71]}  # fmt: skip
+
+
+def test_build_report_decides_each_campaign_side_by_side_and_refuses_missing_figures(tmp_path):
+    dmp = write_campaign(tmp_path, FINALS)
+    rbf = write_campaign(tmp_path, {**FINALS, "rge-efr": [0.5, 0.52, 0.49]}, "sim-rbf", "rbf")
+    figures, out = tmp_path / "figures", tmp_path / "paper" / "REPRODUCTION.md"
+    claims = ROOT / "paper" / "claims.toml"
     with pytest.raises(ClaimsError, match="evidence 'fig5_coverage_sim': no such figure"):
-        build_report(*args)
-    (figures / "fig5_coverage_sim.png").write_bytes(b"png")
-    (figures / "fig2_goal_space.png").write_bytes(b"png")
-    text = build_report(*args)
+        build_report(claims, [dmp, rbf], figures, out)
+    for name in ("fig5_coverage_sim", "fig5_coverage_sim-rbf", "fig2_goal_space"):
+        (figures / f"{name}.png").write_bytes(b"png")
+    text = build_report(claims, [dmp, rbf], figures, out)
+    assert "| sim (dmp): this build | verdict | sim-rbf (rbf): this build | verdict |" in text
     assert "[fig5_coverage_sim.png](../figures/fig5_coverage_sim.png)" in text
-    assert text.count("**reproduced**") >= 3 and "**pending**" in text
-    assert "| dmp | rge-online | 56 | 2000 |" in text
-    assert "no latent roles of betavae" in text  # the goal-space sidecar is missing: that claim stays pending
+    assert "[fig5_coverage_sim-rbf.png](../figures/fig5_coverage_sim-rbf.png)" in text
+    efr_row = next(line for line in text.splitlines() if line.startswith("| RGE-EFR explores"))
+    # dmp: significant; rbf: no difference, and 3 runs are too few (claims.toml's min_runs) to refute one
+    assert efr_row.count("**reproduced**") == 1 and efr_row.count("**undecided**") == 1
+    assert "| rge-efr | 3 | 0.610 | 0.010 | 0.600 |" in text  # the spread table of the dmp campaign
+    assert "| dmp | rge-online | 56 | 2000 |" in text and "| rbf | rge-online |" in text
+    assert "no goal-space check of betavae" in text  # the goal-space sidecar is missing: that claim stays pending
 
 
-def test_latent_roles_are_read_from_the_goal_space_sidecar(tmp_path):
-    roles = {"betavae": [{"follows": "ball"}, {"follows": "ball"}, {"follows": "nothing"}],
-             "vae": [{"follows": "ball"}, {"follows": "distractor"}]}  # fmt: skip
-    (tmp_path / "fig2_goal_space.json").write_text(json.dumps({"roles": roles}))
-    claim = {"test": "latent_roles", "model": "betavae", "figure": "fig2_goal_space"}
+def goal_sidecar(tmp_path, failures: dict[str, list[str]]):
+    content = {"r2": {"ball": 0.97, "distractor": 0.92}, "latents": {"ball": [0, 1], "distractor": [2, 3]},
+               "own_r2": {"ball": 0.96, "distractor": 0.9}, "cross_r2": {"ball": 0.01, "distractor": 0.02},
+               "separate": True}  # fmt: skip
+    sidecar = {"content": {"vae": content, "betavae": {**content, "separate": False}}, "checks": failures,
+               "models": {"vae": {"fingerprint": "f" * 64}, "betavae": {"fingerprint": "b" * 64}},
+               "reconstruction_quality": {}}  # fmt: skip
+    (tmp_path / "fig2_goal_space.json").write_text(json.dumps(sidecar))
+    return sidecar
+
+
+def test_goal_space_claims_are_read_from_the_sidecar(tmp_path):
+    goal_sidecar(tmp_path, {"vae": [], "betavae": ["ball and distractor not carried by separate latents"]})
+    claim = {"test": "goal_space", "model": "vae", "figure": "fig2_goal_space", "property": "both-objects"}
     results = results_with({"rpe": [0.5, 0.5]})
     verdict = evaluate(claim, results, {}, "dmp", tmp_path)
-    assert verdict == {"ours": "2 latents follow the ball, 0 the distractor, 1 nothing (of 3)",
-                       "verdict": "not reproduced"}  # fmt: skip
-    assert evaluate({**claim, "model": "vae"}, results, {}, "dmp", tmp_path)["verdict"] == "reproduced"
+    assert verdict["verdict"] == "reproduced" and "distractor 0.92" in verdict["ours"]
+    separate = evaluate({**claim, "model": "betavae", "property": "separate"}, results, {}, "dmp", tmp_path)
+    assert separate["verdict"] == "not reproduced" and "fails: ball and distractor not carried" in separate["ours"]
     assert evaluate({**claim, "model": "other"}, results, {}, "dmp", tmp_path)["verdict"] == "pending"
+
+
+def test_claims_on_a_model_that_fails_the_check_are_undecided(tmp_path):
+    goal = goal_sidecar(tmp_path, {"vae": ["distractor redrawn in 3.0% of images (needs 90%)"], "betavae": []})
+    results = results_with(FINALS)
+    results["groups"]["dmp"]["rge-vae"]["settings"]["model_fingerprint"] = "f" * 64
+    claim = {"test": "greater", "a": "rge-vae", "b": "rpe", "alpha": 0.01}
+    verdict = _undecided(claim, results, goal)
+    assert verdict["verdict"] == "undecided" and "rge-vae's vae fails the goal-space check" in verdict["ours"]
+    assert _undecided({**claim, "a": "rge-efr"}, results, goal) is None  # no model: decided as usual
+    goal["checks"]["vae"] = []
+    assert _undecided(claim, results, goal) is None

@@ -34,7 +34,9 @@ def epochs_seen() -> list[dict]:
 
 @pytest.fixture(scope="module")
 def trained(images, epochs_seen) -> TrainedVAE:
-    return vae.train_vae(images, VAEConfig(epochs=EPOCHS), seed=0, progress=epochs_seen.append)
+    # the mean-colour start draws the ball within 80 steps; the recipe's default start needs thousands
+    config = VAEConfig(epochs=EPOCHS, output_bias_init=True)
+    return vae.train_vae(images, config, seed=0, progress=epochs_seen.append)
 
 
 def untrained(latents: int = 10, seed: int = 0) -> TrainedVAE:
@@ -89,6 +91,21 @@ def test_capacity_ramp():
     assert vae.capacity_target(100, 12.0, 100) == 12.0
     assert vae.capacity_target(250, 12.0, 100) == 12.0
     assert vae.capacity_target(7, 0.0, 1) == 0.0
+    # a capacity that shrinks from C_0 = 30 to C_max = 10
+    assert vae.capacity_target(0, 10.0, 100, 30.0) == 30.0
+    assert vae.capacity_target(50, 10.0, 100, 30.0) == pytest.approx(20.0)
+    assert vae.capacity_target(400, 10.0, 100, 30.0) == 10.0
+
+
+def test_kl_schedule_pretrains_as_a_plain_vae_then_switches_to_the_beta_objective():
+    config = VAEConfig(beta=10.0, capacity_max=10.0, capacity_start=30.0, capacity_steps=100, anneal_steps=50,
+                       pretrain_steps=200)  # fmt: skip
+    assert vae.kl_schedule(1, config) == pytest.approx((0.03, 0.0))  # warm-up, plain VAE
+    assert vae.kl_schedule(200, config) == (1.0, 0.0)
+    assert vae.kl_schedule(201, config) == pytest.approx((10.0, 29.8))  # β and the shrinking capacity begin
+    assert vae.kl_schedule(400, config) == (10.0, 10.0)
+    burgess = VAEConfig(beta=4.0, capacity_max=12.0, capacity_steps=100, anneal_steps=1)
+    assert vae.kl_schedule(50, burgess) == pytest.approx((4.0, 6.0))
 
 
 def test_kl_anneal():
@@ -108,9 +125,11 @@ def test_kl_divergence():
 
 
 def test_presets():
-    assert vae.preset("vae") == VAEConfig()
+    recipe = vae.preset("vae")
+    assert (recipe.batch_size, recipe.lr, recipe.precision, recipe.output_bias_init) == (32, 1e-3, "float32", False)
+    assert vae.preset("vae", epochs=2).epochs == 2
     beta = vae.preset("betavae", epochs=3)
-    assert (beta.beta, beta.epochs) == (10.0, 3) and beta.capacity_max > 0 and beta.capacity_steps > 1
+    assert (beta.beta, beta.epochs) == (4.0, 3) and beta.capacity_max > 0 and beta.capacity_steps > 1
     with pytest.raises(ValueError, match="unknown VAE preset"):
         vae.preset("vqvae")
 
@@ -120,6 +139,10 @@ def test_config_round_trips_through_json():
     assert VAEConfig.from_dict(json.loads(json.dumps(config.to_dict()))) == config
     with pytest.raises(ValueError, match="lr"):
         VAEConfig(lr=0.0)
+    with pytest.raises(ValueError, match="precision must be one of"):
+        VAEConfig(precision="float16")
+    with pytest.raises(ValueError, match="pretrain_steps"):
+        VAEConfig(pretrain_steps=-1)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -200,6 +223,15 @@ def test_same_seed_same_weights_and_global_state_restored(images):
     assert torch.get_num_threads() == threads
     assert torch.are_deterministic_algorithms_enabled() == deterministic
     assert torch.equal(torch.random.get_rng_state(), rng_state)
+
+
+def test_bfloat16_training_is_deterministic_and_differs_from_float32(images):
+    config = VAEConfig(epochs=1, batch_size=64, precision="bfloat16", threads=1)
+    a, b = (vae.train_vae(images[:128], config, seed=3) for _ in range(2))
+    full = vae.train_vae(images[:128], VAEConfig(epochs=1, batch_size=64, threads=1), seed=3)
+    assert a.fingerprint == b.fingerprint != full.fingerprint
+    assert all(v.dtype == np.float32 for v in a.state_arrays().values())  # the weights stay float32
+    assert a.config.precision == "bfloat16" and np.isfinite(a.training["history"][0]["loss"])
 
 
 # ---------------------------------------------------------------------------------------------------------

@@ -37,9 +37,10 @@ class Algorithm:
         return ExploreConfig(episodes=episodes, **settings)
 
 
-# Epochs of the Online VAE on its 2000 bootstrap images (16 steps of 128 an epoch, 480 steps in all): what keeps a
-# whole 10,000-episode Online run within about a minute on 2 cores; the pre-trained VAE gets 40 epochs of 10,000.
-ONLINE_EPOCHS = 30
+# Epochs of the Online VAE on its 2000 bootstrap images with the 'vae' recipe (63 steps of 32 an epoch, 2,520 steps
+# in all, past the 1,300 to 2,500 steps after which the pre-trained VAE draws both objects): a whole 10,000-episode
+# Online run then takes under 2 minutes on one core; the pre-trained VAE gets 25 epochs of 10,000 (7,825 steps).
+ONLINE_EPOCHS = 40
 MODEL_KINDS = ("vae", "betavae")
 
 ALGORITHMS = {

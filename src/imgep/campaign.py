@@ -18,6 +18,7 @@ with optional per-algorithm settings::
 
     [algorithm.rge-online]
     online_epochs = 30
+    seeds = 5                       # this algorithm's own seeds (a count or a list), e.g. for a costly extra
 
 Each run becomes a :class:`RunTask`, a plain JSON-able description that a local process or a Dask worker executes.
 """
@@ -97,6 +98,11 @@ class CampaignSpec:
     settings: dict
     per_algorithm: dict[str, dict] = field(default_factory=dict)
     description: str = ""
+    algorithm_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)
+
+    def seeds_of(self, algo: str) -> tuple[int, ...]:
+        """The seeds ``algo`` runs with: its own ``seeds`` under [algorithm.ALGO], else the campaign's."""
+        return self.algorithm_seeds.get(algo, self.seeds)
 
 
 def load_spec(path: Path) -> CampaignSpec:
@@ -135,12 +141,16 @@ def parse_spec(raw: dict, path: Path) -> CampaignSpec:
     per_algorithm = raw.get("algorithm", {})
     if not isinstance(per_algorithm, dict):
         raise fail("[algorithm] must be a table of per-algorithm tables")
+    algorithm_seeds = {}
     for algo, table in per_algorithm.items():
         if algo not in algorithms:
             raise fail(f"[algorithm.{algo}]: not one of this campaign's algorithms ({', '.join(algorithms)})")
+        if isinstance(table, dict) and "seeds" in table:
+            table = dict(table)
+            algorithm_seeds[algo] = _seeds(table.pop("seeds"), lambda m, a=algo: fail(f"[algorithm.{a}] {m}"))
         per_algorithm[algo] = _settings(table, f"[algorithm.{algo}]", env, fail)
     spec = CampaignSpec(path, name, env, episodes, seeds, controllers, algorithms, threads, models, settings,
-                        per_algorithm, str(raw.get("description", "")))  # fmt: skip
+                        per_algorithm, str(raw.get("description", "")), algorithm_seeds)  # fmt: skip
     for algo in algorithms:  # build every config once now, so a bad value fails before any run starts
         try:
             _configs(spec, algo, controllers[0])
@@ -254,7 +264,7 @@ def plan(spec: CampaignSpec, root: Path, fingerprints: dict[str, str] | None = N
             env, explore, run = _configs(spec, algo, controller)
             model = model_for(spec, algo)
             model_path = resolve(root, model) if model else None
-            for seed in spec.seeds:
+            for seed in spec.seeds_of(algo):
                 out = Path(root) / "runs" / controller / algo / f"seed{seed:02d}"
                 tasks.append(RunTask(spec.name, algo, controller, seed, str(out), spec.env, env, asdict(explore),
                                      model_path=model_path, model_fingerprint=fingerprints.get(model_path),

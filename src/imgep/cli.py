@@ -61,6 +61,13 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_int(text: str) -> int:
+    value = int_arg(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
 def int_arg(text: str) -> int:
     try:
         return int(text)
@@ -119,6 +126,14 @@ def build_parser() -> Parser:
     tv.add_argument("--latents", type=positive_int, help="latent dimensions (default: 10)")
     tv.add_argument("--capacity", type=non_negative_float, help="β-VAE capacity C_max in nats")
     tv.add_argument("--capacity-steps", type=positive_int, help="iterations over which the capacity ramps up")
+    tv.add_argument("--capacity-start", type=non_negative_float, help="capacity C_0 the ramp starts from (nats)")
+    tv.add_argument("--anneal-steps", type=positive_int, help="iterations of KL warm-up (weight 0.01 -> 1)")
+    tv.add_argument(
+        "--pretrain-steps",
+        type=non_negative_int,
+        help="iterations of the plain VAE objective before β and the capacity apply",
+    )
+    tv.add_argument("--precision", choices=("float32", "bfloat16"), help="compute type of the training steps")
     tv.add_argument("--epochs", type=positive_int)
     tv.add_argument("--lr", type=positive_float)
     tv.add_argument("--batch-size", type=positive_int)
@@ -142,6 +157,11 @@ def build_parser() -> Parser:
     cp.add_argument("--workers", type=positive_int, default=1, help="local worker processes (default: 1)")
     cp.add_argument("--dask", metavar="ADDRESS", help="send runs to this Dask scheduler instead (tcp://host:port)")
     cp.add_argument("--dry-run", action="store_true", help="list the runs and their state; run nothing")
+    cp.add_argument(
+        "--model-free-only",
+        action="store_true",
+        help="run only the runs that need no trained model (e.g. while the models train); no manifest",
+    )
 
     ag = sub.add_parser("aggregate", help="gather a finished campaign's coverage curves into one JSON file")
     ag.add_argument("manifest", type=Path, help="ROOT/campaign.json written by `imgep campaign`")
@@ -154,8 +174,9 @@ def build_parser() -> Parser:
 
     rp = sub.add_parser("report", help="write the reproduction report: each claim of the paper beside this build's")
     rp.add_argument("--claims", type=Path, default=Path("paper/claims.toml"))
-    rp.add_argument("--results", type=Path, required=True, help="results file from `imgep aggregate`")
-    rp.add_argument("--stats", type=Path, required=True, help="Welch table (CSV) from the statistics notebook")
+    rp.add_argument("--campaign", nargs=2, type=Path, action="append", required=True, metavar=("RESULTS", "STATS"),
+                    help="a campaign's results file (`imgep aggregate`) and Welch table (CSV, from the statistics "
+                         "notebook); repeat for each campaign, each is decided side by side")  # fmt: skip
     rp.add_argument("--figures", type=Path, required=True, help="the folder holding this build's figures")
     rp.add_argument("--out", type=Path, required=True, help="report file to write (.md)")
 
@@ -358,8 +379,9 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
         raise UsageError(f"--data {exc}") from None
     chosen = {
         "beta": args.beta, "latents": args.latents, "capacity_max": args.capacity,
-        "capacity_steps": args.capacity_steps, "epochs": args.epochs, "lr": args.lr, "batch_size": args.batch_size,
-        "threads": args.threads,
+        "capacity_steps": args.capacity_steps, "capacity_start": args.capacity_start,
+        "anneal_steps": args.anneal_steps, "pretrain_steps": args.pretrain_steps, "precision": args.precision,
+        "epochs": args.epochs, "lr": args.lr, "batch_size": args.batch_size, "threads": args.threads,
     }  # fmt: skip
     config = replace(PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None})
     with epoch_bar(config.epochs, enabled=not args.no_progress) as progress:
@@ -429,6 +451,13 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     root = args.root or Path("data") / spec.name
+    if args.model_free_only:
+        try:
+            run_campaign(spec, root, workers=args.workers, dask=args.dask, model_free_only=True)
+        except RuntimeError as exc:
+            print(f"error: imgep campaign: {exc}", file=sys.stderr)
+            return 1
+        return 0
     fingerprints = model_fingerprints(spec, root)  # loading checks every model: a bad one stops the campaign here
     if args.dry_run:
         for state in map(run_state, plan(spec, root, fingerprints)):
@@ -481,7 +510,7 @@ def cmd_notebook(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from imgep.report import build_report, write_report
 
-    text = build_report(args.claims, args.results, args.stats, args.figures, args.out)
+    text = build_report(args.claims, [tuple(c) for c in args.campaign], args.figures, args.out)
     write_report(args.out, text)
     print(f"report -> {args.out}")
     return 0

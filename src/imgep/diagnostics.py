@@ -1,4 +1,5 @@
-"""Goal-space diagnostics for the notebooks: reconstructions, per-latent KL, and what each latent follows.
+"""Goal-space diagnostics: reconstructions, per-latent KL, what the whole code and each latent encode, and the
+thresholds a goal-space model must pass before a build's learned-goal claims are decided.
 
 All functions take a trained model (``imgep.vae.TrainedVAE``) and uint8 images (N, 64, 64, 3) with, where
 needed, the true positions; none of them changes the model.
@@ -9,6 +10,11 @@ from __future__ import annotations
 import numpy as np
 
 FACTORS = ("ball_x", "ball_y", "distractor_x", "distractor_y")
+OBJECTS = ("ball", "distractor")
+INFORMATIVE_KL = 0.5  # nats: a latent below this carries (almost) nothing
+# What a goal-space model must achieve on held-out renders (the learned-goal-spaces issue's thresholds): the share
+# of images in which each object is redrawn, and the R² with which all latents together predict its position.
+THRESHOLDS = {"ball_redrawn": 0.98, "distractor_redrawn": 0.90, "ball_r2": 0.5, "distractor_r2": 0.5}
 
 
 def reconstruction_strip(model, images: np.ndarray) -> np.ndarray:
@@ -119,3 +125,67 @@ def _explained(codes: np.ndarray, xy: np.ndarray, degree: int = 3) -> np.ndarray
     residual = ((codes - features @ coef) ** 2).sum(axis=0)
     total = ((codes - codes.mean(axis=0)) ** 2).sum(axis=0)
     return 1.0 - residual / np.where(total > 0, total, 1.0)
+
+
+def position_r2(fit_codes: np.ndarray, fit_xy: np.ndarray, codes: np.ndarray, xy: np.ndarray) -> float:
+    """Held-out R² of positions xy (N, 2) from a cubic polynomial of codes (N, K), fitted on (fit_codes, fit_xy).
+
+    The whole code is judged, not latent by latent: an entangled code spreads each position over many latents,
+    non-linearly, and a linear read-out misses most of it. The polynomial is ridge-regularised (alpha 1) on
+    standardised codes; R² is the mean over the two coordinates. 0 for an empty code.
+    """
+    if fit_codes.shape[1] == 0:
+        return 0.0
+    from sklearn.linear_model import Ridge
+    from sklearn.metrics import r2_score
+    from sklearn.pipeline import make_pipeline
+    from sklearn.preprocessing import PolynomialFeatures, StandardScaler
+
+    model = make_pipeline(StandardScaler(), PolynomialFeatures(3), Ridge(alpha=1.0)).fit(fit_codes, fit_xy)
+    return float(r2_score(xy, model.predict(codes)))
+
+
+def goal_space_content(model, fit: dict, test: dict) -> dict:
+    """What a model's code encodes, from renders with known positions (dicts of images, ball, distractor).
+
+    ``r2``: each object's position predicted from all latents (``position_r2``, fitted on ``fit``, scored on
+    ``test``). ``latents``: the informative ones (KL ≥ INFORMATIVE_KL on ``test``) grouped by the object that
+    explains more of each one's variance (``latent_roles``). ``own_r2`` / ``cross_r2``: each object predicted from its
+    own group alone / from the other object's group. ``separate``: both groups non-empty, each object predicted from
+    its own group with R² ≥ 0.5, and from the other's with R² < 0.1.
+    """
+    fit_codes, codes = model.encode(fit["images"]), model.encode(test["images"])
+    roles = latent_roles(model, test["images"], test["ball"], test["distractor"], min_kl=INFORMATIVE_KL)
+    groups = {obj: [r["latent"] for r in roles if r["follows"] == obj] for obj in OBJECTS}
+
+    def r2(obj: str, latents: list[int]) -> float:
+        return position_r2(fit_codes[:, latents], fit[obj], codes[:, latents], test[obj])
+
+    other = {"ball": "distractor", "distractor": "ball"}
+    own = {obj: r2(obj, groups[obj]) for obj in OBJECTS}
+    cross = {obj: r2(obj, groups[other[obj]]) for obj in OBJECTS}
+    separate = all(groups.values()) and all(own[o] >= 0.5 and cross[o] < 0.1 for o in OBJECTS)
+    return {
+        "r2": {obj: r2(obj, list(range(codes.shape[1]))) for obj in OBJECTS},
+        "latents": groups, "own_r2": own, "cross_r2": cross, "separate": bool(separate),
+        "fit_images": len(fit_codes), "test_images": len(codes),
+    }  # fmt: skip
+
+
+def goal_space_check(quality: dict, content: dict, *, separate: bool) -> list[str]:
+    """The THRESHOLDS (and, for a β-VAE, separate latents) a model misses; empty when it passes.
+
+    ``quality`` is ``reconstruction_quality`` and ``content`` ``goal_space_content`` of the same held-out renders.
+    """
+    failures = []
+    for obj in OBJECTS:
+        shown = quality[obj]["visible"]
+        redrawn = quality[obj]["reconstructed"] / shown if shown else 0.0
+        if redrawn < THRESHOLDS[f"{obj}_redrawn"]:
+            failures.append(f"{obj} redrawn in {redrawn:.1%} of images (needs {THRESHOLDS[f'{obj}_redrawn']:.0%})")
+        r2, needed = content["r2"][obj], THRESHOLDS[f"{obj}_r2"]
+        if r2 < needed:
+            failures.append(f"{obj} position R² {r2:.2f} from all latents (needs {needed})")
+    if separate and not content["separate"]:
+        failures.append("ball and distractor not carried by separate latents")
+    return failures

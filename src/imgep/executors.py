@@ -180,16 +180,22 @@ def run_campaign(
     workers: int = 1,
     dask: str | None = None,
     fingerprints: dict[str, str] | None = None,
+    model_free_only: bool = False,
     log: Callable[[str], None] = lambda line: print(line, file=sys.stderr, flush=True),
-) -> dict:
+) -> dict | None:
     """Run the campaign's missing and invalid runs, then write root/campaign.json listing every run.
 
     ``fingerprints`` are the models' (from :func:`model_fingerprints`, computed here when not given).
+    ``model_free_only`` runs only the runs that explore with no pre-trained model, so that a build can run them
+    while its models train; it writes no manifest and returns None.
     Returns the manifest.  Raises RuntimeError naming the failed runs if any failed (no manifest is written then;
     the runs that finished stay, and the next call skips them).
     """
     started = time.perf_counter()
-    tasks = plan(spec, root, fingerprints if fingerprints is not None else model_fingerprints(spec, root))
+    if model_free_only:
+        tasks = [t for t in plan(spec, root, {}) if t.model_path is None]
+    else:
+        tasks = plan(spec, root, fingerprints if fingerprints is not None else model_fingerprints(spec, root))
     states = [run_state(task) for task in tasks]
     todo = [s.task.to_dict() for s in states if s.state != "finished"]
     for s in states:
@@ -205,6 +211,9 @@ def run_campaign(
     failures = _collect(results, len(todo), started, log)
     if failures:
         raise RuntimeError(f"campaign {spec.name}: {len(failures)} run(s) failed: " + "; ".join(failures))
+    if model_free_only:
+        log(f"campaign {spec.name}: the {len(tasks)} model-free runs done in {time.perf_counter() - started:.1f} s")
+        return None
     manifest = _manifest(spec, root, tasks)
     written = write_manifest(root, manifest)  # an unchanged manifest keeps its date: make rebuilds nothing after it
     seconds = time.perf_counter() - started
@@ -246,6 +255,7 @@ def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask]) -> dict:
         "description": spec.description,
         "episodes": spec.episodes,
         "seeds": list(spec.seeds),
+        "algorithm_seeds": {algo: list(seeds) for algo, seeds in spec.algorithm_seeds.items()},
         "controllers": list(spec.controllers),
         "algorithms": list(spec.algorithms),
         "models": {kind: path for kind, path in spec.models.items()},

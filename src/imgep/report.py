@@ -7,11 +7,16 @@ A claim names a test that decides its verdict from this build's data:
 - ``reachable``: the largest reachable ratio of the coverage grid is about the paper's value, and no run exceeds it;
 - ``slope_change``: after the bootstrap of algorithm a ends, its coverage grows faster than before, and faster than
   the reference b (random exploration) over the same episodes;
-- ``latent_roles``: the model's informative latents split between the ball and the distractor, each object having
-  latents of its own (read from the goal-space figure's sidecar, where notebook 02 records each latent's role);
+- ``goal_space``: a property of a goal-space model read from the goal-space figure's sidecar (notebook 02):
+  ``property = "both-objects"`` (it passes the reconstruction and whole-code thresholds of ``diagnostics``) or
+  ``"separate"`` (it also carries the ball and the distractor on separate latents);
 - ``robot``: a claim about the robot experiment, decided once results from robot logs exist.
 
-Verdicts are ``reproduced``, ``not reproduced`` or ``pending`` (no data for it in this build).
+A report covers one or more campaigns (e.g. the paper's DMP controller and the authors' RBF one) and decides every
+claim in each, side by side. Verdicts are ``reproduced``, ``not reproduced``, ``pending`` (no data for it in this
+build) or ``undecided``: a claim comparing an algorithm whose goal-space model fails the thresholds is not decided,
+since that goal space is not the paper's (a small build's undertrained model, typically), and neither is a Welch
+claim whose difference is not significant with fewer runs than ``[report] min_runs`` (the paper's 20 seeds).
 """
 
 from __future__ import annotations
@@ -33,7 +38,7 @@ TESTS = {
     "similar": {"a", "b", "alpha"},
     "reachable": {"value", "tolerance"},
     "slope_change": {"a", "b", "window"},
-    "latent_roles": {"model", "figure"},
+    "goal_space": {"model", "figure", "property"},
     "robot": set(),
 }
 CLAIM_KEYS = {"id", "text", "section", "paper", "test", "evidence"}
@@ -74,24 +79,34 @@ def load_claims(path: Path) -> dict:
 
 
 def evaluate(
-    claim: dict, results: dict | None, welch: dict[tuple[str, str], dict], controller: str, figures: Path | None = None
+    claim: dict,
+    results: dict | None,
+    welch: dict[tuple[str, str], dict],
+    controller: str,
+    figures: Path | None = None,
+    min_runs: int = 0,
 ) -> dict:
-    """{"ours": text, "verdict": ...} for one claim, from the aggregated results, the Welch rows and the figures."""
+    """{"ours": text, "verdict": ...} for one claim, from the aggregated results, the Welch rows and the figures.
+
+    With fewer than ``min_runs`` runs of a compared condition only a significant difference decides a Welch
+    claim: a non-significant one is ``undecided``, too few runs to refute a difference or to call two similar.
+    """
     test = claim["test"]
     if test == "robot" or results is None:
         return {"ours": "no results in this build", "verdict": "pending"}
-    if test == "latent_roles":
-        return _latent_roles(claim, figures)
+    if test == "goal_space":
+        return _goal_space(claim, figures)
     if test in ("greater", "similar"):
         row = welch.get((claim["a"], claim["b"]))
         if row is None:
             return {"ours": "no statistics for this pair", "verdict": "pending"}
         ours = (f"Δ = {row['difference']:+.3f} [{row['ci_low']:+.3f}, {row['ci_high']:+.3f}], "
                 f"p = {_p(row['p'])}, g = {row['hedges_g']:.2f} (n = {row['n_a']}, {row['n_b']})")  # fmt: skip
-        if test == "greater":
-            ok = row["difference"] > 0 and row["p"] < claim["alpha"]
-        else:
-            ok = not row["p"] < claim["alpha"]
+        significant = row["p"] < claim["alpha"]
+        if not significant and min(row["n_a"], row["n_b"]) < min_runs:
+            return {"ours": f"{ours}: not significant with fewer than {min_runs} runs, too few to decide",
+                    "verdict": "undecided"}  # fmt: skip
+        ok = row["difference"] > 0 and significant if test == "greater" else not significant
         return {"ours": ours, "verdict": _verdict(ok)}
     if test == "reachable":
         ratio = reachable_ratio(grid=results["grid"])
@@ -123,16 +138,38 @@ def _slope_change(claim: dict, results: dict, controller: str) -> dict:
     return {"ours": ours, "verdict": _verdict(after > before and after > reference)}
 
 
-def _latent_roles(claim: dict, figures: Path | None) -> dict:
+def _goal_space(claim: dict, figures: Path | None) -> dict:
     sidecar = Path(figures or ".") / f"{claim['figure']}.json"
     try:
-        roles = json.loads(sidecar.read_text())["roles"][claim["model"]]
+        goal = json.loads(sidecar.read_text())
+        content, failures = goal["content"][claim["model"]], goal["checks"][claim["model"]]
     except (OSError, ValueError, KeyError):
-        return {"ours": f"no latent roles of {claim['model']} in {sidecar}", "verdict": "pending"}
-    counts = {obj: sum(r["follows"] == obj for r in roles) for obj in ("ball", "distractor", "nothing")}
-    ours = (f"{counts['ball']} latents follow the ball, {counts['distractor']} the distractor, "
-            f"{counts['nothing']} nothing (of {len(roles)})")  # fmt: skip
-    return {"ours": ours, "verdict": _verdict(counts["ball"] > 0 and counts["distractor"] > 0)}
+        return {"ours": f"no goal-space check of {claim['model']} in {sidecar}", "verdict": "pending"}
+    groups, r2 = content["latents"], content["r2"]
+    ours = (f"R² of the position from all latents: ball {r2['ball']:.2f}, distractor {r2['distractor']:.2f}; "
+            f"informative latents {groups['ball']} follow the ball, {groups['distractor']} the distractor")  # fmt: skip
+    if claim["property"] == "separate":
+        own, cross = content["own_r2"], content["cross_r2"]
+        ours += (f"; own latents R² {own['ball']:.2f} / {own['distractor']:.2f}, the other's "
+                 f"{cross['ball']:.2f} / {cross['distractor']:.2f}")  # fmt: skip
+    if failures:
+        ours += "; fails: " + ", ".join(failures)
+    return {"ours": ours, "verdict": _verdict(not failures)}
+
+
+def _undecided(claim: dict, results: dict, goal: dict | None) -> dict | None:
+    """An ``undecided`` verdict when a compared algorithm explores with a model that fails the goal-space check."""
+    if goal is None or claim["test"] not in ("greater", "similar", "slope_change"):
+        return None
+    checks = {m["fingerprint"]: (name, goal["checks"].get(name)) for name, m in goal["models"].items()}
+    for algo in (claim["a"], claim["b"]):
+        for group in results["groups"].values():
+            fingerprint = group.get(algo, {}).get("settings", {}).get("model_fingerprint")
+            name, failures = checks.get(fingerprint, (None, None))
+            if failures:
+                return {"ours": f"{algo}'s {name} fails the goal-space check ({'; '.join(failures)}): "
+                                "this build is too small to decide it", "verdict": "undecided"}  # fmt: skip
+    return None
 
 
 def _verdict(ok: bool) -> str:
@@ -145,65 +182,91 @@ def _p(p: float) -> str:
     return f"{p:.1e}" if p < 1e-3 else f"{p:.3f}"
 
 
-def build_report(claims_path: Path, results_path: Path, stats_path: Path, figures: Path, out: Path) -> str:
-    """The whole Markdown report for one build."""
+def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures: Path, out: Path) -> str:
+    """The whole Markdown report for one build: ``campaigns`` are (results file, Welch table) pairs, one per
+    campaign; each claim is decided in each of them, side by side."""
     from imgep.results import load_results
     from imgep.stats import format_markdown, read_table
 
     claims = load_claims(claims_path)
-    results = load_results(results_path)
-    controller = claims["report"].get("controller", results["controllers"][0])
-    if controller not in results["groups"]:
-        raise ClaimsError(f"{claims_path}: [report] controller {controller!r} is not in {results_path}")
-    try:
-        table = read_table(stats_path)
-    except (OSError, ValueError) as exc:
-        raise ClaimsError(f"{stats_path}: cannot read the statistics table ({exc})") from None
-    welch = {(r["a"], r["b"]): r for r in table}
-    rows = []
-    for claim in claims["claims"]:
-        evidence = [_evidence(name, Path(figures), claims_path) for name in claim.get("evidence", [])]
-        rows.append({**claim, **evaluate(claim, results, welch, controller, Path(figures)), "evidence": evidence})
+    figures = Path(figures)
+    sidecar = figures / "fig2_goal_space.json"
+    goal = json.loads(sidecar.read_text()) if sidecar.is_file() else None
+    columns, sections = [], []
+    for results_path, stats_path in campaigns:
+        results = load_results(results_path)
+        if len(results["controllers"]) != 1:
+            raise ClaimsError(f"{results_path}: a report campaign has one controller, this one has "
+                              f"{results['controllers']}")  # fmt: skip
+        name, controller = results["campaign"], results["controllers"][0]
+        try:
+            table = read_table(stats_path)
+        except (OSError, ValueError) as exc:
+            raise ClaimsError(f"{stats_path}: cannot read the statistics table ({exc})") from None
+        welch = {(r["a"], r["b"]): r for r in table}
+        decided = []
+        for claim in claims["claims"]:
+            verdict = _undecided(claim, results, goal) or evaluate(
+                claim, results, welch, controller, figures, claims["report"].get("min_runs", 0)
+            )
+            evidence = [_evidence(e.format(campaign=name), figures, claims_path) for e in claim.get("evidence", [])]
+            decided.append({**verdict, "evidence": evidence})
+        columns.append((f"{name} ({controller})", decided))
+        sections += [f"## Campaign `{name}`: {controller} controller", "", _header(results, results_path), "",
+                     "Final coverage of each condition across seeds:", "", _spread_table(results), "",
+                     "Welch's t-tests on final coverage:", "", format_markdown(table), "",
+                     "What the runs used where the paper and the authors' code differ:", "", _settings_table(results),
+                     ""]  # fmt: skip
     return "\n".join([
-        f"# Reproduction report: campaign `{results['campaign']}`",
+        "# Reproduction report",
         "",
-        _header(results, results_path, controller),
+        "Written by `make figures`; every number below was measured in this build. Each claim is decided in each "
+        "campaign of the build: " + ", ".join(f"`{c}`" for c, _ in columns) + ".",
         "",
         "## Claims",
         "",
-        _claims_table(rows, out),
-        "",
-        f"## Welch's t-tests on final coverage ({controller})",
-        "",
-        format_markdown(table),
+        _claims_table(claims["claims"], columns, out),
         "",
         "## Goal-space models of this build",
         "",
-        _models_table(results, Path(figures)),
+        _models_table(goal, [load_results(r) for r, _ in campaigns]),
         "",
-        "## What this build used where the paper and the authors' code differ",
-        "",
-        _settings_table(results),
-        "",
+        *sections,
         *claims["report"].get("notes", []),
         "",
     ])  # fmt: skip
 
 
-def _header(results: dict, results_path: Path, controller: str) -> str:
+def _header(results: dict, results_path: Path) -> str:
     runs = sum(len(e["seeds"]) for g in results["groups"].values() for e in g.values())
     git = results.get("campaign_provenance", {}).get("git", {})
     commit = f"{git.get('commit', 'unknown')[:12]}{' (with uncommitted changes)' if git.get('dirty') else ''}"
-    return (f"Written by `make figures` from {runs} runs of code at commit `{commit}` (results `{results_path}`, "
-            f"manifest sha256 `{results['manifest_sha256'][:12]}`). Verdicts use the `{controller}` controller; "
-            f"every number below was measured in this build.")  # fmt: skip
+    return (f"{runs} runs of code at commit `{commit}` (results `{results_path}`, manifest sha256 "
+            f"`{results['manifest_sha256'][:12]}`).")  # fmt: skip
 
 
-def _claims_table(rows: list[dict], out: Path) -> str:
-    lines = ["| claim | paper | this build | verdict | evidence |", "|---|---|---|---|---|"]
-    for row in rows:
-        links = ", ".join(f"[{e.name}]({os.path.relpath(e, Path(out).parent)})" for e in row["evidence"])
-        lines.append(f"| {row['text']} | {row['paper']} | {row['ours']} | **{row['verdict']}** | {links} |")
+def _spread_table(results: dict) -> str:
+    """Mean, standard deviation, extremes and quartiles of the final coverage of each condition."""
+    lines = ["| algorithm | runs | mean | sd | min | q1 | median | q3 | max |", "|---|---|---|---|---|---|---|---|---|"]
+    for group in results["groups"].values():
+        for algo in results["algorithms"]:
+            if algo in group:
+                final = np.asarray(group[algo]["final"], dtype=float)
+                q = np.percentile(final, [0, 25, 50, 75, 100])
+                sd = final.std(ddof=1) if len(final) > 1 else float("nan")
+                lines.append(f"| {algo} | {len(final)} | {final.mean():.3f} | {sd:.3f} | "
+                             + " | ".join(f"{v:.3f}" for v in q) + " |")  # fmt: skip
+    return "\n".join(lines)
+
+
+def _claims_table(claims: list[dict], columns: list[tuple[str, list[dict]]], out: Path) -> str:
+    head = "| claim | paper | " + " | ".join(f"{name}: this build | verdict" for name, _ in columns) + " | evidence |"
+    lines = [head, "|" + "---|" * (3 + 2 * len(columns))]
+    for i, claim in enumerate(claims):
+        cells = " | ".join(f"{decided[i]['ours']} | **{decided[i]['verdict']}**" for _, decided in columns)
+        evidence = dict.fromkeys(e for _, decided in columns for e in decided[i]["evidence"])
+        links = ", ".join(f"[{e.name}]({os.path.relpath(e, Path(out).parent)})" for e in evidence)
+        lines.append(f"| {claim['text']} | {claim['paper']} | {cells} | {links} |")
     return "\n".join(lines)
 
 
@@ -214,28 +277,30 @@ def _evidence(name: str, figures: Path, claims_path: Path) -> Path:
     raise ClaimsError(f"{claims_path}: evidence {name!r}: no such figure or table in {figures}")
 
 
-def _models_table(results: dict, figures: Path) -> str:
-    """How well each goal-space model redraws the ball and the distractor, and what its latents follow."""
-    lines = ["| model | trained on | ball redrawn | distractor redrawn | latents: ball / distractor / nothing |",
-             "|---|---|---|---|---|"]  # fmt: skip
-    sidecar = figures / "fig2_goal_space.json"
-    if sidecar.is_file():
-        goal = json.loads(sidecar.read_text())
-        for name, quality in goal["reconstruction_quality"].items():
-            roles = [r["follows"] for r in goal["roles"][name]]
-            counts = " / ".join(str(roles.count(k)) for k in ("ball", "distractor", "nothing"))
-            redrawn = [f"{quality[o]['reconstructed']}/{quality[o]['visible']}" for o in ("ball", "distractor")]
-            lines.append(f"| {name} | uniform dataset, {goal['models'][name]['training']['n_images']} images "
-                         f"(held-out scores) | {redrawn[0]} | {redrawn[1]} | {counts} |")  # fmt: skip
-    for controller, group in results["groups"].items():
-        for algo, entry in group.items():
-            models = entry.get("online_models")
-            if models:
-                ball = np.mean([m["ball_reconstructed"] for m in models])
-                distractor = np.mean([m["distractor_reconstructed"] for m in models])
-                scored = f"each run's bootstrap, {models[0]['images']} images scored"
-                lines.append(f"| {algo} ({controller}), {len(models)} runs | {scored} | {ball:.0%} (mean) | "
-                             f"{distractor:.0%} (mean) | |")  # fmt: skip
+def _models_table(goal: dict | None, campaigns: list[dict]) -> str:
+    """How well each goal-space model redraws each object, what its code encodes, and whether it passes."""
+    lines = ["| model | trained on | ball redrawn | distractor redrawn | position R² from all latents (ball / "
+             "distractor) | informative latents: ball / distractor | separate | goal-space check |",
+             "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for name, quality in (goal or {}).get("reconstruction_quality", {}).items():
+        content, failures = goal["content"][name], goal["checks"][name]
+        redrawn = [f"{quality[o]['reconstructed']}/{quality[o]['visible']}" for o in ("ball", "distractor")]
+        training = goal["models"][name]["training"]
+        lines.append(f"| {name} | uniform dataset, {training['n_images']} images, {training['epochs']} epochs "
+                     f"(held-out scores) | {redrawn[0]} | {redrawn[1]} | {content['r2']['ball']:.2f} / "
+                     f"{content['r2']['distractor']:.2f} | {content['latents']['ball']} / "
+                     f"{content['latents']['distractor']} | {'yes' if content['separate'] else 'no'} | "
+                     f"{'passes' if not failures else 'fails: ' + '; '.join(failures)} |")  # fmt: skip
+    for results in campaigns:
+        for controller, group in results["groups"].items():
+            for algo, entry in group.items():
+                models = entry.get("online_models")
+                if models:
+                    ball = np.mean([m["ball_reconstructed"] for m in models])
+                    distractor = np.mean([m["distractor_reconstructed"] for m in models])
+                    scored = f"each run's bootstrap, {models[0]['images']} images scored"
+                    lines.append(f"| {algo} ({results['campaign']}, {controller}), {len(models)} runs | {scored} | "
+                                 f"{ball:.0%} (mean) | {distractor:.0%} (mean) | | | | |")  # fmt: skip
     return "\n".join(lines)
 
 

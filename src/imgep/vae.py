@@ -5,11 +5,13 @@ The network is the authors' simulation architecture ('cnn'): a 4-layer stride-2 
 Bernoulli logits for every pixel and channel.  The loss is the β-VAE objective with the capacity ramp of
 Burgess et al. (2018)::
 
-    loss(n) = BCE(logits, x) / batch + c(n) * β * |mean_batch KL(q(z|x) || N(0, I)) - C(n)|
-    C(n) = C_max * min(1, n / D_C)        c(n) = min(1, 0.01 + n / T_a)
+    loss(n) = BCE(logits, x) / batch + c(n) * β * |mean_batch KL(q(z|x) || N(0, I)) - C(n - P)|
+    C(m) = C_max * min(1, m / D_C) + C_0 * max(0, 1 - m / D_C)        c(n) = min(1, 0.01 + n / T_a)
 
-where ``n`` is the 1-based index of the optimisation step.  The defaults (β = 1, C_max = 0, D_C = T_a = 1) make
-it the plain VAE of the paper's "VAE" condition; the ``betavae`` preset is the modular variant's β-VAE.
+where ``n`` is the 1-based index of the optimisation step.  For the first ``P`` steps (``pretrain_steps``, default
+0) the loss is the plain VAE's, BCE + c(n) * KL; with C_0 = 0 the capacity is the ramp C_max * min(1, m / D_C) of
+Burgess et al.  The defaults (β = 1, C_max = C_0 = 0, D_C = T_a = 1, P = 0) make it the plain VAE of the paper's "VAE"
+condition; the ``betavae`` preset is the modular variant's β-VAE (see ``PRESETS``).
 
 Training is deterministic: one ``torch.Generator`` seeded by the seed drives the initialisation, the shuffling and
 the reparameterisation noise, with deterministic algorithms and a recorded thread count.  By default the decoder's
@@ -45,7 +47,8 @@ __all__ = ["ARCHITECTURES", "PRESETS", "Architecture", "ConvVAE", "TrainedVAE", 
            "train_vae", "weights_fingerprint"]  # fmt: skip
 
 ARCHITECTURES = ("cnn",)
-_ENCODE_BATCH = 1024
+PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # the training compute type (weights stay float32)
+_ENCODE_BATCH = 64  # images per encoding batch: small enough to stay in cache (about 1.7x faster per image than 1024)
 _SMALL_BATCH = 16  # batches up to this size are encoded on one thread
 _QUALITY_IMAGES = 1000  # training images on which the recorded reconstruction quality is measured
 _HIDDEN, _FEATURES, _MAPS = 256, 32, 4  # MLP width; conv channels; side of the smallest feature map
@@ -113,30 +116,39 @@ class VAEConfig:
 
     ``threads`` is the torch intra-op thread count used for training; ``None`` means all CPUs this process may
     use.  The value actually used is recorded in the model's metadata.  ``output_bias_init`` starts the decoder's
-    output bias at the logit of the training images' mean colour (else PyTorch's default initialisation, as the
-    authors): from the default start the network spends its first steps darkening every pixel, which leaves it on a
-    mean-image plateau (all latents collapsed) for 3 to more than 20 epochs of 10,000 images; from the mean colour
-    it draws the ball within the first epoch.
+    output bias at the logit of the training images' mean colour (default off, PyTorch's initialisation as the
+    authors'): the network then leaves the mean-image plateau while its encoder is still nearly random, and the
+    ball, about 2.6 times the distractor's pixel mass, takes every latent (the distractor is redrawn in 0.3 % of
+    held-out images with it, 98 % without, all else equal).  ``precision`` is the compute type of the training
+    steps: ``"bfloat16"`` runs the convolutions under CPU autocast (about 1.7 times faster where the CPU has bf16
+    instructions), with float32 weights, optimiser and loss; encoding is always float32.
     """
 
     latents: int = 10
     beta: float = 1.0
     capacity_max: float = 0.0
+    capacity_start: float = 0.0
     capacity_steps: int = 1
     anneal_steps: int = 1
+    pretrain_steps: int = 0
     lr: float = 1e-3
     batch_size: int = 128
     epochs: int = 15
     threads: int | None = None
     architecture: str = "cnn"
-    output_bias_init: bool = True
+    output_bias_init: bool = False
+    precision: str = "float32"
 
     def __post_init__(self) -> None:
         for field in ("latents", "capacity_steps", "anneal_steps", "batch_size", "epochs"):
             value = getattr(self, field)
             if not _is_int(value) or value < 1:
                 raise ValueError(f"VAEConfig: {field} must be a positive integer, got {value!r}")
-        for field in ("beta", "capacity_max"):
+        if not _is_int(self.pretrain_steps) or self.pretrain_steps < 0:
+            raise ValueError(f"VAEConfig: pretrain_steps must be an integer >= 0, got {self.pretrain_steps!r}")
+        if self.precision not in PRECISIONS:
+            raise ValueError(f"VAEConfig: precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
+        for field in ("beta", "capacity_max", "capacity_start"):
             value = getattr(self, field)
             if not _is_real(value) or value < 0:
                 raise ValueError(f"VAEConfig: {field} must be a finite number >= 0, got {value!r}")
@@ -160,14 +172,21 @@ class VAEConfig:
         return _dataclass_from_dict(cls, data, "config")
 
 
-# 'betavae': the modular variant's β-VAE.  β = 10 presses the code into few, independent latents; the capacity ramp
-# lets the KL grow to C_max = 20 nats, below the ~30 nats the plain VAE spends on these scenes but enough for the 4
-# position coordinates at sub-pixel precision (~5 nats each).  The ramp spans 2000 steps (~25 of the 40 epochs on
-# 10,000 images, so the last epochs train at full capacity); T_a = 200 steps of KL warm-up soften β = 10 at the
-# very start, when it would otherwise collapse the posterior before the decoder can use the latents.
+# The training recipes, settled by the recipe search in the README ("Learned goal spaces"), measured on 1,000
+# held-out renders after training on the 10,000-image uniform dataset.
+# 'vae': Adam lr 1e-3 on batches of 32 for 25 epochs, from PyTorch's initialisation, in float32. The network sits
+# on the mean-image plateau for 3 to 5 epochs, draws the ball, and the distractor 1 to 4 epochs later: on training
+# seeds 0 to 4 alike. Batches of 128, the mean-colour output bias, and bfloat16 compute each made some or all seeds
+# learn the ball alone.
+# 'betavae': β = 4 with a capacity ramp to C_max = 13 nats over 10,000 steps (about the 12-13 nats of the
+# authors' β-VAE) and a KL warm-up over the same 10,000 steps, 40 epochs: both objects are redrawn on seeds 0 to 2,
+# but on entangled latents; no β-VAE recipe tried (β 4 to 30, capacities 8 to 25 nats, ramps, warm-ups, a plain-VAE
+# phase then a shrinking capacity) carried the two objects on separate latents.
 PRESETS: dict[str, VAEConfig] = {
-    "vae": VAEConfig(),
-    "betavae": VAEConfig(beta=10.0, capacity_max=20.0, capacity_steps=2000, anneal_steps=200, epochs=40),
+    "vae": VAEConfig(batch_size=32, epochs=25),
+    "betavae": VAEConfig(
+        beta=4.0, capacity_max=13.0, capacity_steps=10000, anneal_steps=10000, batch_size=32, epochs=40
+    ),  # fmt: skip
 }
 
 
@@ -178,9 +197,25 @@ def preset(name: str, **overrides: object) -> VAEConfig:
     return dataclasses.replace(PRESETS[name], **overrides)
 
 
-def capacity_target(step: int, capacity_max: float, capacity_steps: int) -> float:
-    """C(n) = C_max * min(1, n / D_C): the KL the loss steers towards at optimisation step n (1-based)."""
-    return capacity_max * min(1.0, step / capacity_steps)
+def capacity_target(step: int, capacity_max: float, capacity_steps: int, capacity_start: float = 0.0) -> float:
+    """C(n) = C_max * min(1, n / D_C) + C_0 * max(0, 1 - n / D_C): the KL the loss steers towards at step n (1-based).
+
+    With C_0 = 0 this is the ramp C_max * min(1, n / D_C); with C_0 > C_max the capacity shrinks.
+    """
+    return capacity_max * min(1.0, step / capacity_steps) + capacity_start * max(0.0, 1.0 - step / capacity_steps)
+
+
+def kl_schedule(step: int, config: VAEConfig) -> tuple[float, float]:
+    """(weight, target) of the KL term at optimisation step ``step`` (1-based): the loss adds weight·|KL − target|.
+
+    weight = c(n)·β and target = C(n − P) after the first P = ``pretrain_steps`` steps; during them, c(n) and 0
+    (the plain VAE with the same KL warm-up).
+    """
+    warm = anneal_factor(step, config.anneal_steps)
+    if step <= config.pretrain_steps:
+        return warm, 0.0
+    m = step - config.pretrain_steps
+    return warm * config.beta, capacity_target(m, config.capacity_max, config.capacity_steps, config.capacity_start)
 
 
 def anneal_factor(step: int, anneal_steps: int) -> float:
@@ -462,7 +497,7 @@ def train_vae(
     """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights.
 
     ``progress`` receives one dict per epoch: epoch (1-based), epochs, loss, reconstruction (BCE per image), kl
-    (per image, nats), capacity and anneal (at the epoch's last step), seconds (the epoch's wall time).
+    (per image, nats), kl_weight and capacity (the KL term's, at the epoch's last step), seconds (wall time).
     """
     arch = config.network()
     images = check_image_batch(images, arch.image_size, arch.channels)
@@ -541,8 +576,8 @@ def _fit(
             "loss": loss,
             "reconstruction": rec,
             "kl": kl,
-            "capacity": capacity_target(step, config.capacity_max, config.capacity_steps),
-            "anneal": anneal_factor(step, config.anneal_steps),
+            "kl_weight": kl_schedule(step, config)[0],
+            "capacity": kl_schedule(step, config)[1],
             "seconds": time.perf_counter() - t0,
         }
         history.append(stats)
@@ -561,12 +596,16 @@ def _train_step(
     generator: torch.Generator,
 ) -> tuple[float, float, float]:
     """One Adam step on a batch x (B, C, H, W); returns (loss, reconstruction, KL), each per image."""
-    mu, logvar = net.encode(x)
-    z = mu + torch.randn(mu.shape, generator=generator) * torch.exp(0.5 * logvar)
-    rec = F.binary_cross_entropy_with_logits(net.decode(z), x, reduction="sum") / len(x)
+    dtype = PRECISIONS[config.precision]
+    with torch.autocast("cpu", dtype=dtype, enabled=dtype is not None):
+        mu, logvar = net.encode(x)
+        mu, logvar = mu.float(), logvar.float()
+        z = mu + torch.randn(mu.shape, generator=generator) * torch.exp(0.5 * logvar)
+        logits = net.decode(z).float()
+    rec = F.binary_cross_entropy_with_logits(logits, x, reduction="sum") / len(x)
     kl = kl_divergence(mu, logvar).sum(1).mean()
-    target = capacity_target(step, config.capacity_max, config.capacity_steps)
-    loss = rec + anneal_factor(step, config.anneal_steps) * config.beta * (kl - target).abs()
+    weight, target = kl_schedule(step, config)
+    loss = rec + weight * (kl - target).abs()
     optimiser.zero_grad(set_to_none=True)
     loss.backward()
     optimiser.step()
