@@ -57,7 +57,8 @@ $(STAMP): environment.lock pyproject.toml
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@
 
-# the main job: sets up the environment first, then builds with JOBS parallel steps
+# the main job: sets up the environment first, then builds with JOBS parallel steps (the models, the longest
+# chain, are listed first among the report's prerequisites so that make starts them first)
 figures: $(STAMP)
 	@start=$$(date +%s); $(MAKE) --no-print-directory -j$(JOBS) build-figures && \
 	  $(PY) -m imgep.buildtimes critical-path $(D)/build-times.jsonl --since $$start
@@ -96,7 +97,7 @@ $(FIGURES)/fig7_sim_scatter_%.json: notebooks/04_figure7_sim_scatter.ipynb $(D)/
 $(FIGURES)/stats/welch_%.csv: notebooks/05_statistics.ipynb $(D)/%/results.json $(CLAIMS)
 	$(call notebook,$<,05_statistics-$*,--param campaign=$* --param claims=$(CLAIMS))
 
-$(REPORT): $(CLAIMS) $(FIGS)
+$(REPORT): $(CLAIMS) $(MODELS) $(FIGS)
 	$(TIMED) $(IMGEP) report --claims $(CLAIMS) $(foreach c,$(CAMPAIGNS),--campaign $(D)/$(c)/results.json \
 	  $(FIGURES)/stats/welch_$(c).csv) --figures $(FIGURES) --out $@
 

@@ -170,6 +170,21 @@ def test_goal_space_claims_are_read_from_the_sidecar(tmp_path):
     separate = evaluate({**claim, "model": "betavae", "property": "separate"}, results, {}, "dmp", tmp_path)
     assert separate["verdict"] == "not reproduced" and "fails: ball and distractor not carried" in separate["ours"]
     assert evaluate({**claim, "model": "other"}, results, {}, "dmp", tmp_path)["verdict"] == "pending"
+    sidecar = json.loads((tmp_path / "fig2_goal_space.json").read_text())
+    sidecar["recipe_scale"] = {"vae": True, "betavae": False}  # a small build's beta-VAE: its failure decides nothing
+    (tmp_path / "fig2_goal_space.json").write_text(json.dumps(sidecar))
+    small = evaluate({**claim, "model": "betavae", "property": "separate"}, results, {}, "dmp", tmp_path)
+    assert small["verdict"] == "undecided" and "trained on less than its recipe" in small["ours"]
+
+
+def test_a_reduced_online_decides_nothing():
+    results = results_with(FINALS)  # Online with bootstrap 2000 and no training record: not a reduced run
+    slope = {"test": "slope_change", "a": "rge-online", "b": "rpe", "window": 1000}
+    assert _undecided(slope, results, None) is None
+    settings = results["groups"]["dmp"]["rge-online"]["settings"]
+    settings["vae_training"] = {"epochs": 10}
+    verdict = _undecided(slope, results, None)
+    assert verdict["verdict"] == "undecided" and "rge-online is reduced (10 epochs on 2000" in verdict["ours"]
 
 
 def test_claims_on_a_model_that_fails_the_check_are_undecided(tmp_path):

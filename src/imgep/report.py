@@ -154,21 +154,34 @@ def _goal_space(claim: dict, figures: Path | None) -> dict:
                  f"{cross['ball']:.2f} / {cross['distractor']:.2f}")  # fmt: skip
     if failures:
         ours += "; fails: " + ", ".join(failures)
+        if not goal.get("recipe_scale", {}).get(claim["model"], True):
+            return {"ours": ours + "; trained on less than its recipe: too small a build to decide it",
+                    "verdict": "undecided"}  # fmt: skip
     return {"ours": ours, "verdict": _verdict(not failures)}
 
 
 def _undecided(claim: dict, results: dict, goal: dict | None) -> dict | None:
-    """An ``undecided`` verdict when a compared algorithm explores with a model that fails the goal-space check."""
-    if goal is None or claim["test"] not in ("greater", "similar", "slope_change"):
+    """An ``undecided`` verdict when a compared algorithm explores with a model that fails the goal-space check, or
+    is an Online run reduced below the package's bootstrap and training (a small build's)."""
+    from imgep.algorithms import ONLINE_EPOCHS, get_algorithm
+
+    if claim["test"] not in ("greater", "similar", "slope_change"):
         return None
-    checks = {m["fingerprint"]: (name, goal["checks"].get(name)) for name, m in goal["models"].items()}
+    checks = {m["fingerprint"]: (name, goal["checks"].get(name)) for name, m in goal["models"].items()} if goal else {}
     for algo in (claim["a"], claim["b"]):
         for group in results["groups"].values():
-            fingerprint = group.get(algo, {}).get("settings", {}).get("model_fingerprint")
-            name, failures = checks.get(fingerprint, (None, None))
+            settings = group.get(algo, {}).get("settings", {})
+            name, failures = checks.get(settings.get("model_fingerprint"), (None, None))
             if failures:
-                return {"ours": f"{algo}'s {name} fails the goal-space check ({'; '.join(failures)}): "
-                                "this build is too small to decide it", "verdict": "undecided"}  # fmt: skip
+                return {"ours": f"{algo}'s {name} fails the goal-space check ({'; '.join(failures)}): its goal "
+                                "space is not the paper's, so this build cannot decide the claim",
+                        "verdict": "undecided"}  # fmt: skip
+            online = settings.get("vae_training")
+            bootstrap = get_algorithm(algo.split("@")[0]).bootstrap
+            if online and (online["epochs"] < ONLINE_EPOCHS or settings["bootstrap"] < bootstrap):
+                return {"ours": f"{algo} is reduced ({online['epochs']} epochs on {settings['bootstrap']} bootstrap "
+                                f"images; the package's: {ONLINE_EPOCHS} on {bootstrap}): too small a build to "
+                                "decide it", "verdict": "undecided"}  # fmt: skip
     return None
 
 

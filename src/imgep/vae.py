@@ -42,9 +42,9 @@ from torch import nn
 from imgep.diagnostics import reconstruction_quality
 from imgep.formats.dataset import fingerprint_images
 
-__all__ = ["ARCHITECTURES", "PRESETS", "Architecture", "ConvVAE", "TrainedVAE", "VAEConfig", "anneal_factor",
-           "build_network", "capacity_target", "check_image_batch", "default_threads", "kl_divergence", "preset",
-           "train_vae", "weights_fingerprint"]  # fmt: skip
+__all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "ConvVAE", "TrainedVAE", "VAEConfig",
+           "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
+           "default_threads", "kl_divergence", "kl_schedule", "preset", "train_vae", "weights_fingerprint"]  # fmt: skip
 
 ARCHITECTURES = ("cnn",)
 PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # the training compute type (weights stay float32)
@@ -188,6 +188,15 @@ PRESETS: dict[str, VAEConfig] = {
         beta=4.0, capacity_max=13.0, capacity_steps=10000, anneal_steps=10000, batch_size=32, epochs=40
     ),  # fmt: skip
 }
+
+
+RECIPE_IMAGES = 10_000  # the dataset size the recipes were settled on
+
+
+def at_recipe_scale(training: dict, name: str) -> bool:
+    """Whether a model's training metadata reaches the scale its preset ``name`` was settled at: at least
+    RECIPE_IMAGES images and the preset's epochs. A smaller build's model failing a check says nothing of the recipe."""
+    return training.get("n_images", 0) >= RECIPE_IMAGES and training.get("epochs", 0) >= PRESETS[name].epochs
 
 
 def preset(name: str, **overrides: object) -> VAEConfig:
