@@ -36,7 +36,7 @@ FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/fig5_coverage_$(c).json $(FIGURES)/fig7_sim_scatter_$(c).json) \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/stats/welch_$(c).csv)
 # run a recipe's command timed into the build's log ($(D)/build-times.jsonl), for the critical path
-TIMED = $(PY) -m imgep.buildtimes record $(D)/build-times.jsonl $@ $^ --
+TIMED = $(PY) -m imgep.buildtimes record $(D)/build-times.jsonl $@ $^ $| --
 # run a notebook headlessly: $(call notebook,NOTEBOOK,EXECUTED-COPY-NAME,EXTRA-PARAMS)
 notebook = $(TIMED) $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
   --out $(FIGURES)/notebooks/$(2).ipynb
@@ -60,8 +60,9 @@ $(STAMP): environment.lock pyproject.toml
 # the main job: sets up the environment first, then builds with JOBS parallel steps (the models, the longest
 # chain, are listed first among the report's prerequisites so that make starts them first)
 figures: $(STAMP)
-	@start=$$(date +%s); $(MAKE) --no-print-directory -j$(JOBS) build-figures && \
-	  $(PY) -m imgep.buildtimes critical-path $(D)/build-times.jsonl --since $$start
+	@$(PY) -m imgep.buildtimes start $(D)/build-times.jsonl
+	@$(MAKE) --no-print-directory -j$(JOBS) build-figures
+	@$(PY) -m imgep.buildtimes critical-path $(D)/build-times.jsonl
 build-figures: $(REPORT)
 	@echo "report: $(REPORT); figures: $(FIGURES)/"
 
@@ -76,8 +77,10 @@ $(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
 
 # A campaign checks every run on each build (FORCE) and re-runs the missing, corrupt or stale ones; campaign.json
 # is rewritten only when what it lists changes, so a re-run that restores identical data rebuilds nothing after it.
-# The runs that need no trained model (RPE, EFR, Online) start at once, beside the model trainings.
-$(D)/%/model-free.done: campaigns/$(PROFILE)/%.toml | $(STAMP)
+# The runs that need no trained model (RPE, EFR, Online) start once the VAE is trained, beside the longer
+# beta-VAE training: the two trainings first, since the beta-VAE's chain is the build's longest, and one worker
+# here, so that the beta-VAE keeps a core of its own (the two cores share much of their throughput).
+$(D)/%/model-free.done: campaigns/$(PROFILE)/%.toml | $(STAMP) $(D)/models/vae.npz
 	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers 1 --model-free-only
 	touch $@
 $(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS) $(D)/%/model-free.done FORCE

@@ -1,11 +1,11 @@
 """Wall time of `make figures` (``make bench``): the quick profile rebuilt from nothing, step by step, and the paper
 profile's stages as its last build recorded them.
 
-The quick profile runs into a temporary folder, one make step at a time (dataset, the two trainings side by side,
-the campaign, aggregation, the notebooks, the report), so each step's wall time is measured on its own. The paper
-profile takes about half an hour, so it is not rebuilt here: its split is read from what its last build recorded
-(each model's training time, the campaign's wall time when it last ran anything, each run's own timings).
-Targets (issue 4): quick under 5 minutes, paper well under 30 minutes on 2 cores. Nothing here asserts a time.
+The quick profile is rebuilt into a temporary folder by ``make figures`` itself (two steps at a time, as a user
+runs it), and its critical path printed. The paper profile takes about 20 minutes, so it is not rebuilt here: its
+critical path and split are read from what its last build recorded (each step's wall time, each model's training
+time, the campaign's wall time when it last ran anything, each run's own timings). Targets: quick under 5 minutes,
+paper under 30 minutes on 2 cores. Nothing here asserts a time.
 """
 
 from __future__ import annotations
@@ -36,24 +36,15 @@ def make(targets: list[str], tmp: Path, profile: str, jobs: int = 1) -> float:
 
 
 def quick_profile() -> None:
+    """``make figures PROFILE=quick`` from an empty data folder, as a user runs it (2 steps at a time)."""
+    from imgep.buildtimes import format_path, read_steps
+
     with tempfile.TemporaryDirectory() as tmp:
-        d = f"{tmp}/data/quick"
-        steps = [
-            ("dataset", [f"{d}/datasets/uniform.npz"], 1),
-            ("VAE and beta-VAE training, side by side", [f"{d}/models/vae.npz", f"{d}/models/betavae.npz"], 2),
-            ("campaign (2 workers)", [f"{d}/sim/campaign.json"], 1),
-            ("aggregation", [f"{d}/sim/results.json"], 1),
-            ("notebooks (figures, statistics), report", ["build-figures"], 2),
-        ]
-        total = 0.0
-        print("PROFILE=quick, from an empty data folder:")
-        for label, targets, jobs in steps:
-            seconds = make(targets, Path(tmp), "quick", jobs)
-            total += seconds
-            print(f"  {label:42s} {seconds:7.1f} s")
-        verdict = "ok" if total < 300 else "ABOVE TARGET"
-        print(f"  {'total':42s} {total:7.1f} s   (target < 300 s: {verdict})")
-        recorded_split(Path(d), "quick")
+        seconds = make(["figures"], Path(tmp), "quick")
+        verdict = "ok" if seconds < 300 else "ABOVE TARGET"
+        print(f"PROFILE=quick, from an empty data folder: {seconds:.1f} s   (target < 300 s: {verdict})")
+        print(format_path(read_steps(Path(tmp) / "data" / "quick" / "build-times.jsonl")))
+        recorded_split(Path(tmp) / "data" / "quick", "quick")
 
 
 def recorded_split(data: Path, profile: str) -> None:
@@ -87,12 +78,17 @@ def recorded_split(data: Path, profile: str) -> None:
 
 
 def main() -> None:
+    from imgep.buildtimes import format_path, read_steps
+
     quick_profile()
     paper = ROOT / "data" / "paper"
-    print("PROFILE=paper, as its last build recorded it:" if paper.exists() else
-          "PROFILE=paper: not built here yet (make figures); no recorded times")  # fmt: skip
-    if paper.exists():
-        recorded_split(paper, "paper")
+    log = paper / "build-times.jsonl"
+    if not log.exists():
+        print("PROFILE=paper: not built here yet (make figures); no recorded times")
+        return
+    print("PROFILE=paper, as its last build recorded it (target: under 30 minutes on 2 cores):")
+    print(format_path(read_steps(log)))
+    recorded_split(paper, "paper")
 
 
 if __name__ == "__main__":

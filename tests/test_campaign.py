@@ -104,7 +104,7 @@ def test_shipped_campaign_specs_parse():
         assert {"rpe", "rge-efr", "rge-vae", "mge-efr"} <= set(spec.algorithms)
     paper = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim.toml")
     assert paper.seeds == tuple(range(20)) and paper.episodes == 10_000 and paper.controllers == ("dmp",)
-    assert paper.seeds_of("rge-online") == tuple(range(5))  # the simulated Online extra, sized
+    assert paper.seeds_of("rge-online") == tuple(range(3))  # the simulated Online extra, sized
     rbf = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim-rbf.toml")
     assert rbf.seeds == tuple(range(20)) and rbf.controllers == ("rbf",)
 

@@ -15,8 +15,9 @@ A claim names a test that decides its verdict from this build's data:
 A report covers one or more campaigns (e.g. the paper's DMP controller and the authors' RBF one) and decides every
 claim in each, side by side. Verdicts are ``reproduced``, ``not reproduced``, ``pending`` (no data for it in this
 build) or ``undecided``: a claim comparing an algorithm whose goal-space model fails the thresholds is not decided,
-since that goal space is not the paper's (a small build's undertrained model, typically), and neither is a Welch
-claim whose difference is not significant with fewer runs than ``[report] min_runs`` (the paper's 20 seeds).
+since that goal space is not the paper's (a small build's undertrained model, typically); neither is a claim on an
+Online run reduced below the package's bootstrap and training, nor a Welch claim whose difference is not
+significant with fewer runs than ``[report] min_runs`` (the paper's 20 seeds).
 """
 
 from __future__ import annotations
