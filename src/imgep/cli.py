@@ -451,20 +451,16 @@ def cmd_campaign(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     root = args.root or Path("data") / spec.name
-    if args.model_free_only:
-        try:
-            run_campaign(spec, root, workers=args.workers, dask=args.dask, model_free_only=True)
-        except RuntimeError as exc:
-            print(f"error: imgep campaign: {exc}", file=sys.stderr)
-            return 1
-        return 0
-    fingerprints = model_fingerprints(spec, root)  # loading checks every model: a bad one stops the campaign here
+    fingerprints = {}  # model-free runs need no model, which may still be training
+    if not args.model_free_only:
+        fingerprints = model_fingerprints(spec, root)  # loading checks every model: a bad one stops it here
     if args.dry_run:
         for state in map(run_state, plan(spec, root, fingerprints)):
             print(f"{state.task.label}\t{state.state}\t{state.reason}")
         return 0
     try:
-        run_campaign(spec, root, workers=args.workers, dask=args.dask, fingerprints=fingerprints)
+        run_campaign(spec, root, workers=args.workers, dask=args.dask, fingerprints=fingerprints,
+                     model_free_only=args.model_free_only)  # fmt: skip
     except RuntimeError as exc:  # runs failed: the finished ones stay, and the next call skips them
         print(f"error: imgep campaign: {exc}", file=sys.stderr)
         return 1

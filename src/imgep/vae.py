@@ -14,8 +14,8 @@ Burgess et al.  The defaults (β = 1, C_max = C_0 = 0, D_C = T_a = 1, P = 0) mak
 condition; the ``betavae`` preset is the modular variant's β-VAE (see ``PRESETS``).
 
 Training is deterministic: one ``torch.Generator`` seeded by the seed drives the initialisation, the shuffling and
-the reparameterisation noise, with deterministic algorithms and a recorded thread count.  By default the decoder's
-output bias starts at the logit of the data's mean colour (see ``VAEConfig.output_bias_init``).
+the reparameterisation noise, with deterministic algorithms and a recorded thread count.  The decoder's output bias
+may start at the logit of the data's mean colour (``VAEConfig.output_bias_init``, off by default: see there why).
 
 A trained model is saved and loaded by ``imgep.formats.model`` (one self-describing ``.npz``, no pickles).
 """
