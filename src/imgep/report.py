@@ -255,8 +255,9 @@ def _header(results: dict, results_path: Path) -> str:
     runs = sum(len(e["seeds"]) for g in results["groups"].values() for e in g.values())
     git = results.get("campaign_provenance", {}).get("git", {})
     commit = f"{git.get('commit', 'unknown')[:12]}{' (with uncommitted changes)' if git.get('dirty') else ''}"
+    manifest = results["manifest_sha256"][:12]
     return (f"{runs} runs, verified and listed by code at commit `{commit}`; each run's record names the commit "
-            f"that produced it (results `{results_path}`, manifest sha256 `{results['manifest_sha256'][:12]}`).")  # fmt: skip
+            f"that produced it (results `{results_path}`, manifest sha256 `{manifest}`).")  # fmt: skip
 
 
 def _spread_table(results: dict) -> str:
