@@ -1,5 +1,5 @@
-"""Wall time of `make figures` (``make bench``): the quick profile rebuilt from nothing, step by step, and the paper
-profile's stages as its last build recorded them.
+"""Wall time of `make figures` (``make bench``): the quick profile rebuilt from nothing, and the paper profile's
+critical path and stages as its last build recorded them.
 
 The quick profile is rebuilt into a temporary folder by ``make figures`` itself (two steps at a time, as a user
 runs it), and its critical path printed. The paper profile takes about 20 minutes, so it is not rebuilt here: its
@@ -23,10 +23,10 @@ ROOT = Path(__file__).resolve().parents[1]
 STAGES = ("rollout", "render", "encode", "nearest", "train")
 
 
-def make(targets: list[str], tmp: Path, profile: str, jobs: int = 1) -> float:
-    """Seconds ``make -jJOBS TARGETS`` took, with data, figures and report under ``tmp``."""
+def make(targets: list[str], tmp: Path, profile: str) -> float:
+    """Seconds ``make TARGETS`` took, with data, figures and report under ``tmp``."""
     env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
-    args = ["make", "--no-print-directory", f"-j{jobs}", *targets, f"PROFILE={profile}", f"DATA={tmp}/data",
+    args = ["make", "--no-print-directory", *targets, f"PROFILE={profile}", f"DATA={tmp}/data",
             f"FIGURES={tmp}/figures", f"REPORT={tmp}/REPRODUCTION.md"]  # fmt: skip
     started = time.perf_counter()
     done = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True)
@@ -44,10 +44,10 @@ def quick_profile() -> None:
         verdict = "ok" if seconds < 300 else "ABOVE TARGET"
         print(f"PROFILE=quick, from an empty data folder: {seconds:.1f} s   (target < 300 s: {verdict})")
         print(format_path(read_steps(Path(tmp) / "data" / "quick" / "build-times.jsonl")))
-        recorded_split(Path(tmp) / "data" / "quick", "quick")
+        recorded_split(Path(tmp) / "data" / "quick")
 
 
-def recorded_split(data: Path, profile: str) -> None:
+def recorded_split(data: Path) -> None:
     """Training times, campaign wall time and the summed per-stage run timings recorded under ``data``."""
     for name in ("vae", "betavae"):
         model = data / "models" / f"{name}.npz"
@@ -88,7 +88,7 @@ def main() -> None:
         return
     print("PROFILE=paper, as its last build recorded it (target: under 30 minutes on 2 cores):")
     print(format_path(read_steps(log)))
-    recorded_split(paper, "paper")
+    recorded_split(paper)
 
 
 if __name__ == "__main__":
