@@ -179,10 +179,9 @@ class VAEConfig:
 # seeds 0 to 4 alike. Batches of 128, the mean-colour output bias, and bfloat16 compute each made some or all seeds
 # learn the ball alone.
 # 'betavae': β = 4 with a capacity ramp to C_max = 13 nats over 10,000 steps (about the 12-13 nats of the
-# authors' β-VAE) and a KL warm-up over the same 10,000 steps, 40 epochs: both objects are redrawn (seed 0; seeds 1
-# and 2 on their way when stopped at 9 and 16 epochs), but on entangled latents; no β-VAE recipe tried (β 4 to 30,
-# capacities 8 to 25 nats, ramps, warm-ups, a plain-VAE phase then a shrinking capacity) carried the two objects on
-# separate latents.
+# authors' β-VAE) and a KL warm-up over the same 10,000 steps, 40 epochs: both objects are redrawn on seeds 0 to 2,
+# but on entangled latents; no β-VAE recipe tried (β 4 to 30, capacities 8 to 25 nats, ramps, warm-ups, a plain-VAE
+# phase then a shrinking capacity) carried the two objects on separate latents.
 PRESETS: dict[str, VAEConfig] = {
     "vae": VAEConfig(batch_size=32, epochs=25),
     "betavae": VAEConfig(
