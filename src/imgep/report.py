@@ -206,9 +206,10 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
     figures = Path(figures)
     sidecar = figures / "fig2_goal_space.json"
     goal = json.loads(sidecar.read_text()) if sidecar.is_file() else None
-    columns, sections = [], []
+    columns, sections, loaded = [], [], []
     for results_path, stats_path in campaigns:
         results = load_results(results_path)
+        loaded.append(results)
         if len(results["controllers"]) != 1:
             raise ClaimsError(f"{results_path}: a report campaign has one controller, this one has "
                               f"{results['controllers']}")  # fmt: skip
@@ -243,7 +244,7 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
         "",
         "## Goal-space models of this build",
         "",
-        _models_table(goal, [load_results(r) for r, _ in campaigns]),
+        _models_table(goal, loaded),
         "",
         *sections,
         *claims["report"].get("notes", []),

@@ -578,6 +578,7 @@ def _fit(
                 )
             sums += np.asarray(terms) * len(batch)
         loss, rec, kl = (sums / len(data)).tolist()
+        weight, target = kl_schedule(step, config)
         stats = {
             "epoch": epoch,
             "epochs": config.epochs,
@@ -585,8 +586,8 @@ def _fit(
             "loss": loss,
             "reconstruction": rec,
             "kl": kl,
-            "kl_weight": kl_schedule(step, config)[0],
-            "capacity": kl_schedule(step, config)[1],
+            "kl_weight": weight,
+            "capacity": target,
             "seconds": time.perf_counter() - t0,
         }
         history.append(stats)
