@@ -1,6 +1,10 @@
 # imgep: the DAG from simulated rollouts to figures, statistics and the reproduction report. `make help` lists it.
 #
 #   dataset -> VAE and beta-VAE -> campaigns (runs) -> aggregation -> notebooks (figures, statistics) -> report
+#   robot_logs/ (archived robot logs, read as they are) -> notebooks 06, 07 (Figures 6, 7, robot tests) -> report
+#
+# `make robot-logs` regenerates the archived simulated robot logs (never run by `make figures`):
+#   robot dataset -> robot VAE -> robot runs (imgep capture --robot sim) -> imgep robot-archive -> robot_logs/
 #
 # Each step is a file target written atomically, so an interrupted build resumes where it stopped and `make -j2`
 # runs independent steps side by side. PROFILE picks the scale: paper (default), quick, tiny (campaigns/PROFILE/).
@@ -48,6 +52,7 @@ help:
 	@echo "make setup                                only create $(VENV) from environment.lock"
 	@echo "make bench                                speed benchmarks (ratios to the authors' code, wall times)"
 	@echo "make lint                                 ruff"
+	@echo "make robot-logs                           regenerate the archived simulated robot logs in robot_logs/"
 	@echo "make clean-results [PROFILE=...]          delete that profile's generated data and figures (never robot_logs/)"
 
 setup: $(STAMP)
@@ -100,9 +105,58 @@ $(FIGURES)/fig7_sim_scatter_%.json: notebooks/04_figure7_sim_scatter.ipynb $(D)/
 $(FIGURES)/stats/welch_%.csv: notebooks/05_statistics.ipynb $(D)/%/results.json $(CLAIMS)
 	$(call notebook,$<,05_statistics-$*,--param campaign=$* --param claims=$(CLAIMS))
 
-$(REPORT): $(CLAIMS) $(MODELS) $(FIGS)
+# the robot figures read whatever logs ROBOT_LOGS holds (the archive, or real hardware's): never regenerated here
+ROBOT_LOGS ?= robot_logs
+ROBOT_LOG_FILES := $(wildcard $(ROBOT_LOGS)/*/manifest.json $(ROBOT_LOGS)/*/episodes.jsonl*)
+ROBOT_FIGS := $(if $(ROBOT_LOG_FILES),$(FIGURES)/fig6_robot_coverage.json $(FIGURES)/fig7_robot_scatter.json)
+$(FIGURES)/fig6_robot_coverage.json: notebooks/06_figure6_robot_coverage.ipynb $(ROBOT_LOG_FILES) $(CLAIMS) | $(STAMP)
+	$(call notebook,$<,06_figure6_robot_coverage,--param robot_logs=$(ROBOT_LOGS) --param claims=$(CLAIMS))
+$(FIGURES)/fig7_robot_scatter.json: notebooks/07_figure7_robot_scatter.ipynb $(ROBOT_LOG_FILES) | $(STAMP)
+	$(call notebook,$<,07_figure7_robot_scatter,--param robot_logs=$(ROBOT_LOGS))
+
+$(REPORT): $(CLAIMS) $(MODELS) $(FIGS) $(ROBOT_FIGS)
 	$(TIMED) $(IMGEP) report --claims $(CLAIMS) $(foreach c,$(CAMPAIGNS),--campaign $(D)/$(c)/results.json \
 	  $(FIGURES)/stats/welch_$(c).csv) --figures $(FIGURES) --out $@
+
+# --- the archived simulated robot logs: 4 algorithms x ROBOT_SEEDS trials x ROBOT_EPISODES episodes ---------------
+R := $(DATA)/robot
+ROBOT_SEEDS ?= 0 1 2 3 4 5 6 7
+ROBOT_EPISODES ?= 5000
+ROBOT_DATASET_N ?= 10000
+# 3,130 steps of 32: the robot VAE redraws the ball after about 1,500 (the robot's images are simpler than Arm-2-Balls')
+ROBOT_VAE_EPOCHS ?= 10
+# the learned-goal-space runs first: their chain (dataset, VAE training) is the longest
+ROBOT_ALGOS := rge-vae rge-online rge-efr rpe
+ROBOT_RUNS := $(foreach a,$(ROBOT_ALGOS),$(foreach s,$(ROBOT_SEEDS),$(R)/runs/$(a)-s$(s)/done))
+ROBOT_TIMED = $(PY) -m imgep.buildtimes record $(R)/build-times.jsonl $@ $^ $| --
+# a run interrupted part-way resumes from its log
+capture = $(ROBOT_TIMED) $(IMGEP) capture --robot sim --algo $(1) --episodes $(ROBOT_EPISODES) --seed $* --out $(@D) \
+  $(2) --no-progress $(if $(wildcard $(@D)/manifest.json),--resume) && touch $@
+
+.PHONY: robot-logs
+robot-logs: $(STAMP)
+	@$(PY) -m imgep.buildtimes start $(R)/build-times.jsonl
+	@$(MAKE) --no-print-directory -j$(JOBS) $(R)/archived.done
+	@$(PY) -m imgep.buildtimes critical-path $(R)/build-times.jsonl
+	@du -sh $(ROBOT_LOGS)
+# the archive also keeps the robot VAE that RGE-VAE explored with (2 MB), for audits of its goal space
+$(R)/archived.done: $(ROBOT_RUNS) $(R)/models/robot-vae.npz
+	$(ROBOT_TIMED) $(IMGEP) robot-archive $(dir $(ROBOT_RUNS)) --out $(ROBOT_LOGS)
+	mkdir -p $(ROBOT_LOGS)/models && cp $(R)/models/robot-vae.npz $(ROBOT_LOGS)/models/robot-vae.npz
+	touch $@
+$(R)/datasets/arena.npz: | $(STAMP)
+	$(ROBOT_TIMED) $(IMGEP) dataset --env ergojr-sim --n $(ROBOT_DATASET_N) --seed 0 --out $@ --overwrite
+$(R)/models/robot-vae.npz: $(R)/datasets/arena.npz
+	$(ROBOT_TIMED) $(IMGEP) train-vae --data $< --preset vae --architecture darlacnn --epochs $(ROBOT_VAE_EPOCHS) \
+	  --threads 1 --seed 0 --out $@ --overwrite --no-progress
+$(R)/runs/rpe-s%/done: | $(STAMP)
+	$(call capture,rpe)
+$(R)/runs/rge-efr-s%/done: | $(STAMP)
+	$(call capture,rge-efr)
+$(R)/runs/rge-online-s%/done: | $(STAMP)
+	$(call capture,rge-online)
+$(R)/runs/rge-vae-s%/done: $(R)/models/robot-vae.npz
+	$(call capture,rge-vae,--vae $<)
 
 test: $(STAMP)
 	$(PY) -m pytest
@@ -113,6 +167,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench.py $(wildcard $(DATA)/paper/models/vae.npz)
+	$(PY) benchmarks/robot.py
 	$(PY) benchmarks/pipeline.py
 
 # generated results of this profile only; robot_logs/ (raw archived data) is never touched by any target

@@ -97,7 +97,16 @@ def test_reachable_and_slope_change():
     [
         ('[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "bigger"\n', "unknown test 'bigger'"),
         ('[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "greater"\na = "rpe"\n', "missing key 'alpha'"),
-        ('[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "robot"\ncolour = 1\n', "unknown key 'colour'"),
+        (
+            '[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "robot_slope"\na = "a"\nb = "b"\nwindow = 5\n'
+            "colour = 1\n",
+            "unknown key 'colour'",
+        ),
+        (
+            '[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "robot"\na = "rpe"\nb = "rge-vae"\nalpha = 0.01\n'
+            'compare = "greater"\n',
+            "pair ['rpe', 'rge-vae'] is not under [statistics] robot_pairs",
+        ),
         (
             '[[claim]]\nid = "x"\ntext = "t"\npaper = "p"\ntest = "greater"\na = "rpe"\nb = "rge-vae"\nalpha = 0.01\n',
             "pair ['rpe', 'rge-vae'] is not under [statistics] pairs",
@@ -197,3 +206,59 @@ def test_claims_on_a_model_that_fails_the_check_are_undecided(tmp_path):
     assert _undecided({**claim, "a": "rge-efr"}, results, goal) is None  # no model: decided as usual
     goal["checks"]["vae"] = []
     assert _undecided(claim, results, goal) is None
+
+
+def robot_figures(figures, finals, source="simulator"):
+    """Notebook 06's outputs for synthetic robot finals: the Figure 6 sidecar and the Welch table of each frame."""
+    episodes = list(range(50, 5001, 50))
+    frames = ("arena-xy", "polar", "crop-px")
+    groups = {f: {} for f in frames}
+    runs = []
+    for algo, values in finals.items():
+        curves = [list(np.linspace(0, v, len(episodes))) for v in values]
+        for f in frames:
+            groups[f][algo] = {"seeds": list(range(len(values))), "runs": [f"{algo}-{i}" for i in range(len(values))],
+                               "coverage": curves, "final": list(values)}  # fmt: skip
+        runs += [{"name": f"{algo}-{i}", "algo": algo, "seed": i, "robot": "simulated-ergojr", "source": source,
+                  "episodes": 5000, "detected": 0.99, "ball_moved": 0.01 if source == "simulator" else None,
+                  "bootstrap": 2000 if algo == "rge-online" else 100} for i in range(len(values))]  # fmt: skip
+    results = {"folder": "robot_logs", "grid": 30, "frames": list(frames), "default_frame": "arena-xy",
+               "episodes": {a: episodes for a in finals}, "runs": runs, "groups": groups}  # fmt: skip
+    figures.mkdir(parents=True, exist_ok=True)
+    (figures / "fig6_robot_coverage.json").write_text(json.dumps({"frame": "arena-xy", "results": results}))
+    (figures / "fig6_robot_coverage.png").write_bytes(b"png")
+    pairs = load_claims(ROOT / "paper" / "claims.toml")["robot_pairs"]
+    for f, shift in (("arena-xy", 0.0), ("polar", -0.05)):
+        final = {a: np.array(v) + (shift if a == "rge-vae" else 0.0) for a, v in finals.items()}
+        rows = pairwise_tests(final, pairs, n_boot=500)
+        write_tables(rows, figures / "stats" / f"welch_robot_{f}.csv", figures / "stats" / f"welch_robot_{f}.md")
+
+
+def test_robot_claims_are_decided_in_two_frames_from_the_logs(tmp_path):
+    dmp = write_campaign(tmp_path, FINALS)
+    figures, out = tmp_path / "figures", tmp_path / "paper" / "REPRODUCTION.md"
+    for name in ("fig5_coverage_sim", "fig2_goal_space"):
+        (figures / f"{name}.png").write_bytes(b"png")
+    claims = ROOT / "paper" / "claims.toml"
+    text = build_report(claims, [dmp], figures, out)
+    assert "## Robot claims (Figure 6)" in text and "no robot logs read in this build" in text
+    rng = np.random.default_rng(1)
+    finals = {
+        "rpe": 0.04 + 0.002 * rng.standard_normal(8),
+        "rge-efr": 0.08 + 0.005 * rng.standard_normal(8),
+        "rge-vae": 0.09 + 0.005 * rng.standard_normal(8),
+        "rge-online": 0.045 + 0.005 * rng.standard_normal(8),
+    }
+    robot_figures(figures, finals)
+    text = build_report(claims, [dmp], figures, out)
+    assert (
+        "| robot, arena-xy frame (Figure 6): this build | verdict | robot, polar frame: this build | verdict |" in text
+    )
+    assert "simulated-ergojr (simulator)" in text and "moved in 1.0% of the episodes" in text
+    rows = {line.split(" | ")[0]: line for line in text.splitlines() if line.startswith("| On the robot")}
+    assert rows["| On the robot, RGE-EFR explores the ball's positions better than RPE"].count("**reproduced**") == 2
+    online = rows["| On the robot, RGE-Online explores the ball's positions better than RPE"]
+    assert online.count("**not reproduced**") == 2 or "**undecided**" in online
+    vae_efr = rows["| On the robot, RGE-VAE (representation learned before exploration) is at least as good as RGE-EFR"]
+    assert vae_efr.count("**reproduced**") == 1 and vae_efr.count("**not reproduced**") == 1  # worse in polar
+    assert "[welch_robot_arena-xy.md]" in text and "[welch_robot_polar.md]" in text

@@ -16,11 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
+from imgep import cli_robot
 from imgep.algorithms import ALGORITHMS, get_algorithm
 from imgep.envs import ENVIRONMENTS
 from imgep.errors import ImgepError, SettingError
 from imgep.explorer import ExploreConfig
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
+
+ARCHITECTURES = ("cnn", "darlacnn")  # imgep.vae's, named here so that parsing does not import torch
 
 EXIT_USAGE = 2
 
@@ -112,7 +115,11 @@ def build_parser() -> Parser:
     add_setting_flags(ex.add_argument_group("environment constants (default: the environment's)"),
                       [cls.Config for cls in ENVIRONMENTS.values()], skip=set(), help=ENV_HELP)  # fmt: skip
 
-    ds = sub.add_parser("dataset", help="render a dataset of observations (ball, distractor uniform in [-1, 1]^4)")
+    ds = sub.add_parser(
+        "dataset",
+        help="images to train a VAE on: arm2balls renders ball and distractor uniform in "
+        "[-1, 1]^4, ergojr-sim collects the context and outcome images of random episodes",
+    )
     ds.add_argument("--env", choices=sorted(ENVIRONMENTS), default="arm2balls")
     ds.add_argument("--n", type=positive_int, default=10_000, help="number of images (default: 10000)")
     ds.add_argument("--seed", type=int_arg, default=0)
@@ -124,6 +131,11 @@ def build_parser() -> Parser:
     tv.add_argument("--preset", choices=("vae", "betavae"), default="vae", help="defaults for the settings below")
     tv.add_argument("--beta", type=positive_float, help="weight of the KL term")
     tv.add_argument("--latents", type=positive_int, help="latent dimensions (default: 10)")
+    tv.add_argument(
+        "--architecture",
+        choices=ARCHITECTURES,
+        help="network: cnn (the simulation's, default) or darlacnn (the robot's)",
+    )
     tv.add_argument("--capacity", type=non_negative_float, help="β-VAE capacity C_max in nats")
     tv.add_argument("--capacity-steps", type=positive_int, help="iterations over which the capacity ramps up")
     tv.add_argument("--capacity-start", type=non_negative_float, help="capacity C_0 the ramp starts from (nats)")
@@ -179,6 +191,8 @@ def build_parser() -> Parser:
                          "notebook); repeat for each campaign, each is decided side by side")  # fmt: skip
     rp.add_argument("--figures", type=Path, required=True, help="the folder holding this build's figures")
     rp.add_argument("--out", type=Path, required=True, help="report file to write (.md)")
+
+    cli_robot.add_parsers(sub, sys.modules[__name__])
 
     cov = sub.add_parser("coverage", help="print the coverage curve of a run folder")
     cov.add_argument("run", type=Path, help="run folder (holding history.npz)")
@@ -357,12 +371,13 @@ def refuse_existing(path: Path, overwrite: bool, flag: str = "--out") -> None:
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from imgep.datasets import write_uniform_dataset
+    from imgep.datasets import write_robot_dataset, write_uniform_dataset
 
-    if args.env != "arm2balls":
-        raise UsageError(f"--env {args.env}: uniform datasets are made for arm2balls only")
+    writers = {"arm2balls": write_uniform_dataset, "ergojr-sim": write_robot_dataset}
+    if args.env not in writers:
+        raise UsageError(f"--env {args.env}: datasets are made for {' and '.join(writers)} only")
     refuse_existing(args.out, args.overwrite)
-    meta = write_uniform_dataset(args.out, ENVIRONMENTS[args.env](), args.n, args.seed)
+    meta = writers[args.env](args.out, ENVIRONMENTS[args.env](), args.n, args.seed)
     print(f"{args.n} observations (seed {args.seed}), fingerprint {meta['fingerprint'][:12]} -> {args.out}")
     return 0
 
@@ -382,6 +397,7 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
         "capacity_steps": args.capacity_steps, "capacity_start": args.capacity_start,
         "anneal_steps": args.anneal_steps, "pretrain_steps": args.pretrain_steps, "precision": args.precision,
         "epochs": args.epochs, "lr": args.lr, "batch_size": args.batch_size, "threads": args.threads,
+        "architecture": args.architecture,
     }  # fmt: skip
     config = replace(PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None})
     with epoch_bar(config.epochs, enabled=not args.no_progress) as progress:
@@ -522,6 +538,8 @@ COMMANDS = {
     "campaign": cmd_campaign,
     "aggregate": cmd_aggregate,
     "coverage": cmd_coverage,
+    "capture": lambda args: cli_robot.cmd_capture(args, sys.modules[__name__]),
+    "robot-archive": lambda args: cli_robot.cmd_robot_archive(args, sys.modules[__name__]),
 }
 
 

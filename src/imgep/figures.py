@@ -205,6 +205,45 @@ def plot_reached_scatter(
     return fig, numbers
 
 
+def plot_robot_outcomes(
+    ball: dict[str, np.ndarray], eef: dict[str, np.ndarray], *, title: str = "", frame: str = "arena-xy"
+) -> tuple[Figure, dict]:
+    """Figure 7: the ball's tracked end positions (top row, in ``frame``, [-1, 1]²) and the end effector's (bottom
+    row, x and y in metres) of every episode of one robot run per algorithm.
+
+    ``ball[algo]`` (N, 2) with NaN rows where the tracker lost the ball (left out, and counted); ``eef[algo]``
+    (N, 2). Returns the figure and {algo: {"ball": {"n", "lost", "x", "y"}, "eef": {"n", "x", "y"}}}, coordinates
+    rounded to 4 decimals.
+    """
+    if not ball or set(ball) != set(eef):
+        raise ValueError("ball and eef must hold the same, non-empty, algorithms")
+    n = len(ball)
+    fig = Figure(figsize=(2.6 * n, 5.6 + (0.3 if title else 0.0)), layout="constrained")
+    axes = fig.subplots(2, n, squeeze=False)
+    numbers: dict = {}
+    for col, algo in enumerate(ball):
+        pts, arm = np.asarray(ball[algo], dtype=float), np.asarray(eef[algo], dtype=float)
+        seen = np.isfinite(pts).all(axis=1)
+        st = style(algo)
+        top, bottom = axes[0, col], axes[1, col]
+        top.scatter(pts[seen, 0], pts[seen, 1], s=2, color=st["color"], linewidths=0, rasterized=True)
+        top.set(xlim=(-1, 1), ylim=(-1, 1), aspect="equal", title=st["label"])
+        bottom.scatter(arm[:, 0], arm[:, 1], s=2, color=st["color"], linewidths=0, rasterized=True)
+        bottom.set(xlim=(-0.25, 0.25), ylim=(-0.25, 0.25), aspect="equal")
+        if col == 0:
+            top.set_ylabel(f"ball ({frame})")
+            bottom.set_ylabel("end effector y (m)")
+        bottom.set_xlabel("x (m)")
+        numbers[algo] = {
+            "ball": {"n": int(seen.sum()), "lost": int((~seen).sum()), "x": np.round(pts[seen, 0], 4).tolist(),
+                     "y": np.round(pts[seen, 1], 4).tolist()},
+            "eef": {"n": len(arm), "x": np.round(arm[:, 0], 4).tolist(), "y": np.round(arm[:, 1], 4).tolist()},
+        }  # fmt: skip
+    if title:
+        fig.suptitle(title)
+    return fig, numbers
+
+
 def plot_environment(hand_paths: dict[str, np.ndarray], observations: dict[str, np.ndarray], *, reach: float = 1.0):
     """Per controller, a row: hand paths of a few random episodes, then their final observations side by side.
 

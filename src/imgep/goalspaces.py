@@ -99,14 +99,21 @@ class EngineeredGoalSpace:
         return np.concatenate([arrays[name].reshape(n, -1) for name in self.fields], axis=1)
 
     def encode_context(self, context: Outcome) -> np.ndarray:
-        """The context's float fields, concatenated: (N, C); C = 0 for an environment with a constant start."""
-        floats = [f.name for f in self.env.context_fields if np.dtype(f.dtype).kind == "f"]
-        if not floats:
+        """The context fields of the key, concatenated: (N, C); C = 0 for an environment with a constant start."""
+        fields = self._context_fields()
+        if not fields:
             return np.empty((len(context), 0))
-        return np.concatenate([getattr(context, name).reshape(len(context), -1) for name in floats], axis=1)
+        return np.concatenate([getattr(context, f.name).reshape(len(context), -1) for f in fields], axis=1)
 
     def context_dim(self) -> int:
-        return sum(int(np.prod(f.shape)) for f in self.env.context_fields if np.dtype(f.dtype).kind == "f")
+        return sum(int(np.prod(f.shape)) for f in self._context_fields())
+
+    def _context_fields(self) -> list:
+        """The environment's ``engineered_context`` fields, or (when None) every float context field."""
+        chosen = self.env.engineered_context
+        if chosen is None:
+            return [f for f in self.env.context_fields if np.dtype(f.dtype).kind == "f"]
+        return [f for name in chosen for f in self.env.context_fields if f.name == name]
 
     def fit(self, outcome: Outcome, *, seed: int) -> None:
         raise TypeError("the engineered goal space is not learned")

@@ -10,7 +10,12 @@ A claim names a test that decides its verdict from this build's data:
 - ``goal_space``: a property of a goal-space model read from the goal-space figure's sidecar (notebook 02):
   ``property = "both-objects"`` (it passes the reconstruction and whole-code thresholds of ``diagnostics``) or
   ``"separate"`` (it also carries the ball and the distractor on separate latents);
-- ``robot``: a claim about the robot experiment, decided once results from robot logs exist.
+- ``robot``: a comparison on the robot (Figure 6) from the robot Welch tables of notebook 06, one verdict per grid
+  frame: ``compare = "greater"`` (a beats b, p < alpha) or ``"not_worse"`` (a is not significantly below b);
+- ``robot_slope``: ``slope_change`` on the robot's coverage curves.
+
+Robot claims are decided from whatever logs ``robot_logs/`` holds (simulated or real: the report says which), in
+the frame of Figure 6 and in a second frame beside it, since the paper does not say which frame it used.
 
 A report covers one or more campaigns (e.g. the paper's DMP controller and the authors' RBF one) and decides every
 claim in each, side by side. Verdicts are ``reproduced``, ``not reproduced``, ``pending`` (no data for it in this
@@ -40,8 +45,11 @@ TESTS = {
     "reachable": {"value", "tolerance"},
     "slope_change": {"a", "b", "window"},
     "goal_space": {"model", "figure", "property"},
-    "robot": set(),
+    "robot": {"a", "b", "alpha", "compare"},
+    "robot_slope": {"a", "b", "window"},
 }
+ROBOT_TESTS = ("robot", "robot_slope")
+ROBOT_COMPARES = ("greater", "not_worse")
 CLAIM_KEYS = {"id", "text", "section", "paper", "test", "evidence"}
 
 
@@ -57,8 +65,10 @@ def load_claims(path: Path) -> dict:
     if unknown:
         raise ClaimsError(f"{path}: unknown table {sorted(unknown)[0]!r}")
     pairs = raw.get("statistics", {}).get("pairs", [])
-    if not all(isinstance(p, list) and len(p) == 2 and all(isinstance(n, str) for n in p) for p in pairs):
-        raise ClaimsError(f"{path}: [statistics] pairs must be a list of [a, b] name pairs")
+    robot_pairs = raw.get("statistics", {}).get("robot_pairs", [])
+    for key, value in (("pairs", pairs), ("robot_pairs", robot_pairs)):
+        if not all(isinstance(p, list) and len(p) == 2 and all(isinstance(n, str) for n in p) for p in value):
+            raise ClaimsError(f"{path}: [statistics] {key} must be a list of [a, b] name pairs")
     ids = set()
     for i, claim in enumerate(raw.get("claim", [])):
         where = f"{path}: claim {claim.get('id', i)!r}"
@@ -76,7 +86,12 @@ def load_claims(path: Path) -> dict:
         ids.add(claim["id"])
         if test in ("greater", "similar") and [claim["a"], claim["b"]] not in pairs:
             raise ClaimsError(f"{where}: pair [{claim['a']!r}, {claim['b']!r}] is not under [statistics] pairs")
-    return {"report": raw.get("report", {}), "pairs": [tuple(p) for p in pairs], "claims": raw.get("claim", [])}
+        if test == "robot" and [claim["a"], claim["b"]] not in robot_pairs:
+            raise ClaimsError(f"{where}: pair [{claim['a']!r}, {claim['b']!r}] is not under [statistics] robot_pairs")
+        if test == "robot" and claim["compare"] not in ROBOT_COMPARES:
+            raise ClaimsError(f"{where}: compare {claim['compare']!r}; choose one of {', '.join(ROBOT_COMPARES)}")
+    return {"report": raw.get("report", {}), "pairs": [tuple(p) for p in pairs],
+            "robot_pairs": [tuple(p) for p in robot_pairs], "claims": raw.get("claim", [])}  # fmt: skip
 
 
 def evaluate(
@@ -93,22 +108,12 @@ def evaluate(
     claim: a non-significant one is ``undecided``, too few runs to refute a difference or to call two similar.
     """
     test = claim["test"]
-    if test == "robot" or results is None:
+    if test in ROBOT_TESTS or results is None:  # robot claims are decided from the robot logs (_robot_section)
         return {"ours": "no results in this build", "verdict": "pending"}
     if test == "goal_space":
         return _goal_space(claim, figures)
     if test in ("greater", "similar"):
-        row = welch.get((claim["a"], claim["b"]))
-        if row is None:
-            return {"ours": "no statistics for this pair", "verdict": "pending"}
-        ours = (f"Δ = {row['difference']:+.3f} [{row['ci_low']:+.3f}, {row['ci_high']:+.3f}], "
-                f"p = {_p(row['p'])}, g = {row['hedges_g']:.2f} (n = {row['n_a']}, {row['n_b']})")  # fmt: skip
-        significant = row["p"] < claim["alpha"]
-        if not significant and min(row["n_a"], row["n_b"]) < min_runs:
-            return {"ours": f"{ours}: not significant with fewer than {min_runs} runs, too few to decide",
-                    "verdict": "undecided"}  # fmt: skip
-        ok = row["difference"] > 0 and significant if test == "greater" else not significant
-        return {"ours": ours, "verdict": _verdict(ok)}
+        return _welch_claim(claim, welch, test, min_runs)
     if test == "reachable":
         ratio = reachable_ratio(grid=results["grid"])
         best = max(max(e["final"]) for g in results["groups"].values() for e in g.values())
@@ -118,18 +123,39 @@ def evaluate(
     return _slope_change(claim, results, controller)
 
 
+def _welch_claim(claim: dict, welch: dict, compare: str, min_runs: int) -> dict:
+    """greater: a above b with p < alpha; similar: not significantly different; not_worse: not significantly below."""
+    row = welch.get((claim["a"], claim["b"]))
+    if row is None:
+        return {"ours": "no statistics for this pair", "verdict": "pending"}
+    ours = (f"Δ = {row['difference']:+.3f} [{row['ci_low']:+.3f}, {row['ci_high']:+.3f}], "
+            f"p = {_p(row['p'])}, g = {row['hedges_g']:.2f} (n = {row['n_a']}, {row['n_b']})")  # fmt: skip
+    significant = row["p"] < claim["alpha"]
+    if not significant and min(row["n_a"], row["n_b"]) < min_runs:
+        return {"ours": f"{ours}: not significant with fewer than {min_runs} runs, too few to decide",
+                "verdict": "undecided"}  # fmt: skip
+    ok = {"greater": row["difference"] > 0 and significant, "similar": not significant,
+          "not_worse": row["difference"] >= 0 or not significant}[compare]  # fmt: skip
+    return {"ours": ours, "verdict": _verdict(ok)}
+
+
 def _slope_change(claim: dict, results: dict, controller: str) -> dict:
     group = results["groups"].get(controller, {})
     if claim["a"] not in group or claim["b"] not in group:
         return {"ours": f"{claim['a']} or {claim['b']} not in the {controller} campaign", "verdict": "pending"}
     switch = group[claim["a"]]["settings"]["bootstrap"]
-    episodes = np.asarray(results["episodes"])
+    return _slope(claim, np.asarray(results["episodes"]), {a: group[a]["coverage"] for a in (claim["a"], claim["b"])},
+                  switch)  # fmt: skip
+
+
+def _slope(claim: dict, episodes: np.ndarray, coverage: dict, switch: int) -> dict:
+    """Coverage slopes of a before and after ``switch`` (its bootstrap's end), and b's after it."""
     window = claim["window"]
     if switch - window < 0 or switch + window > episodes[-1]:
         return {"ours": f"the budget is too small for windows of {window} around {switch}", "verdict": "pending"}
 
     def slope(algo: str, start: int, stop: int) -> float:
-        mean = np.mean(group[algo]["coverage"], axis=0)
+        mean = np.mean(coverage[algo], axis=0)
         return float((np.interp(stop, episodes, mean) - np.interp(start, episodes, mean)) / (stop - start) * 1000)
 
     before, after = slope(claim["a"], switch - window, switch), slope(claim["a"], switch, switch + window)
@@ -203,6 +229,8 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
     from imgep.stats import format_markdown, read_table
 
     claims = load_claims(claims_path)
+    robot_claims = [c for c in claims["claims"] if c["test"] in ROBOT_TESTS]
+    claims["claims"] = [c for c in claims["claims"] if c["test"] not in ROBOT_TESTS]
     figures = Path(figures)
     sidecar = figures / "fig2_goal_space.json"
     goal = json.loads(sidecar.read_text()) if sidecar.is_file() else None
@@ -242,6 +270,7 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
         "",
         _claims_table(claims["claims"], columns, out),
         "",
+        *_robot_section(robot_claims, claims["report"], figures, claims_path, out),
         "## Goal-space models of this build",
         "",
         _models_table(goal, loaded),
@@ -250,6 +279,53 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
         *claims["report"].get("notes", []),
         "",
     ])  # fmt: skip
+
+
+def _robot_section(claims: list[dict], settings: dict, figures: Path, claims_path: Path, out: Path) -> list[str]:
+    """The robot claims, decided in Figure 6's grid frame and in a second frame beside it, and where the logs came
+    from; "pending" without robot results in this build."""
+    from imgep.stats import read_table
+
+    if not claims:
+        return []
+    sidecar = figures / "fig6_robot_coverage.json"
+    head = ["## Robot claims (Figure 6)", ""]
+    if not sidecar.is_file():
+        pending = [{"ours": "no robot logs read in this build", "verdict": "pending", "evidence": []}] * len(claims)
+        return [*head, _claims_table(claims, [("robot", pending)], out), ""]
+    side = json.loads(sidecar.read_text())
+    results, min_runs = side["results"], settings.get("robot_min_runs", 0)
+    frames = [side["frame"]] + [f for f in results["frames"] if f != side["frame"]
+                                and (figures / "stats" / f"welch_robot_{f}.csv").is_file()]  # fmt: skip
+    columns = []
+    for frame in frames[:2]:
+        welch = {(r["a"], r["b"]): r for r in read_table(figures / "stats" / f"welch_robot_{frame}.csv")}
+        decided = []
+        for claim in claims:
+            if claim["test"] == "robot":
+                verdict = _welch_claim(claim, welch, claim["compare"], min_runs)
+            else:
+                verdict = _robot_slope(claim, results, frame)
+            evidence = [_evidence(e.format(frame=frame), figures, claims_path) for e in claim.get("evidence", [])]
+            decided.append({**verdict, "evidence": evidence})
+        columns.append((f"robot, {frame} frame" + (" (Figure 6)" if frame == side["frame"] else ""), decided))
+    runs = results["runs"]
+    kinds = sorted({f"{r['robot']} ({r['source']})" for r in runs})
+    moved = [r["ball_moved"] for r in runs if r["ball_moved"] is not None]
+    return [*head, f"From {len(runs)} robot logs in `{results['folder']}`, from: {', '.join(kinds)}. "
+            f"The tracker found the ball in {np.mean([r['detected'] for r in runs]):.1%} of the outcome frames"
+            + (f"; the simulated ball moved in {np.mean(moved):.1%} of the episodes" if moved else "") + ". "
+            f"A non-significant difference with fewer than {min_runs} runs is undecided.", "",
+            _claims_table(claims, columns, out), ""]  # fmt: skip
+
+
+def _robot_slope(claim: dict, results: dict, frame: str) -> dict:
+    group = results["groups"][frame]
+    if claim["a"] not in group or claim["b"] not in group:
+        return {"ours": f"{claim['a']} or {claim['b']} has no robot logs", "verdict": "pending"}
+    switch = min(r["bootstrap"] for r in results["runs"] if r["algo"] == claim["a"])
+    coverage = {a: group[a]["coverage"] for a in (claim["a"], claim["b"])}
+    return _slope(claim, np.asarray(results["episodes"][claim["a"]]), coverage, switch)
 
 
 def _header(results: dict, results_path: Path) -> str:

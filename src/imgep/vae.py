@@ -46,12 +46,19 @@ __all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "ConvVAE
            "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
            "default_threads", "kl_divergence", "kl_schedule", "preset", "train_vae", "weights_fingerprint"]  # fmt: skip
 
-ARCHITECTURES = ("cnn",)
+# The authors' two networks (spec section 4.1), as conv channels and MLP widths: 'cnn' (the simulation's, 438,263
+# parameters) and 'darlacnn' (the robot's, 511,575): encoder convolutions, encoder hidden layers, decoder hidden
+# layers; the decoder's convolutions mirror the encoder's.
+LAYOUTS = {
+    "cnn": ((32, 32, 32, 32), (256, 256), (256,)),
+    "darlacnn": ((32, 32, 64, 64), (256,), ()),
+}
+ARCHITECTURES = tuple(LAYOUTS)
 PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # the training compute type (weights stay float32)
 _ENCODE_BATCH = 64  # images per encoding batch: small enough to stay in cache (about 1.7x faster per image than 1024)
 _SMALL_BATCH = 16  # batches up to this size are encoded on one thread
 _QUALITY_IMAGES = 1000  # training images on which the recorded reconstruction quality is measured
-_HIDDEN, _FEATURES, _MAPS = 256, 32, 4  # MLP width; conv channels; side of the smallest feature map
+_MAPS = 4  # side of the smallest feature map
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -99,8 +106,8 @@ class Architecture:
             value = getattr(self, field)
             if not _is_int(value) or value < 1:
                 raise ValueError(f"architecture: {field} must be a positive integer, got {value!r}")
-        if self.name == "cnn" and self.image_size != 64:
-            raise ValueError(f"architecture: 'cnn' needs image_size 64, got {self.image_size}")
+        if self.image_size != 64:
+            raise ValueError(f"architecture: {self.name!r} needs image_size 64, got {self.image_size}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -236,29 +243,24 @@ def anneal_factor(step: int, anneal_steps: int) -> float:
 # the network
 # ----------------------------------------------------------------------------------------------------------
 class ConvVAE(nn.Module):
-    """The 'cnn' encoder/decoder; parameter keys ``encoder.<i>.*`` and ``decoder.<i>.*``."""
+    """The encoder/decoder of ``LAYOUTS[architecture.name]``; parameter keys ``encoder.<i>.*`` and ``decoder.<i>.*``."""
 
     def __init__(self, architecture: Architecture) -> None:
         super().__init__()
         self.architecture = architecture
-        c, f, h, n = architecture.channels, _FEATURES, _HIDDEN, architecture.latents
-        flat = f * _MAPS * _MAPS
+        convs, encoder_hidden, decoder_hidden = LAYOUTS[architecture.name]
+        c, n = architecture.channels, architecture.latents
+        flat = convs[-1] * _MAPS * _MAPS
         self.encoder = nn.Sequential(
-            *_conv_stack([c, f, f, f, f], nn.Conv2d, final_relu=True),
+            *_conv_stack([c, *convs], nn.Conv2d, final_relu=True),
             nn.Flatten(),
-            nn.Linear(flat, h),
-            nn.ReLU(inplace=True),
-            nn.Linear(h, h),
-            nn.ReLU(inplace=True),
-            nn.Linear(h, 2 * n),
+            *_mlp([flat, *encoder_hidden]),
+            nn.Linear(encoder_hidden[-1], 2 * n),
         )
         self.decoder = nn.Sequential(
-            nn.Linear(n, h),
-            nn.ReLU(inplace=True),
-            nn.Linear(h, flat),
-            nn.ReLU(inplace=True),
-            nn.Unflatten(1, (f, _MAPS, _MAPS)),
-            *_conv_stack([f, f, f, f, c], nn.ConvTranspose2d, final_relu=False),
+            *_mlp([n, *decoder_hidden, flat]),
+            nn.Unflatten(1, (convs[-1], _MAPS, _MAPS)),
+            *_conv_stack([*convs[::-1], c], nn.ConvTranspose2d, final_relu=False),
         )
 
     def encode(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -272,6 +274,14 @@ class ConvVAE(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """x (N, C, 64, 64) -> logits of the reconstruction from the posterior mean (N, C, 64, 64)."""
         return self.decode(self.encode(x)[0])
+
+
+def _mlp(widths: list[int]) -> list[nn.Module]:
+    """Linear layers between consecutive widths, each followed by a ReLU."""
+    modules: list[nn.Module] = []
+    for w_in, w_out in zip(widths[:-1], widths[1:], strict=True):
+        modules += [nn.Linear(w_in, w_out), nn.ReLU(inplace=True)]
+    return modules
 
 
 def _conv_stack(channels: list[int], layer: type[nn.Module], *, final_relu: bool) -> list[nn.Module]:

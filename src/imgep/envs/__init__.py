@@ -2,10 +2,12 @@
 
 from imgep.envs.arm2balls import Arm2Balls, Arm2BallsConfig
 from imgep.envs.base import Environment, Field, GoalModule, Outcome
+from imgep.envs.ergojr import ErgoJrSim, ErgoJrSimConfig
 from imgep.errors import ImgepError
 
 ENVIRONMENTS: dict[str, type[Environment]] = {
     "arm2balls": Arm2Balls,
+    "ergojr-sim": ErgoJrSim,
 }
 
 
@@ -23,5 +25,6 @@ def make_env(name: str, config: dict | None = None) -> Environment:
     return cls(cls.Config(**(config or {})))
 
 
-__all__ = ["ENVIRONMENTS", "Arm2Balls", "Arm2BallsConfig", "Environment", "Field", "GoalModule", "Outcome",
+__all__ = ["ENVIRONMENTS", "Arm2Balls", "Arm2BallsConfig", "Environment", "ErgoJrSim", "ErgoJrSimConfig", "Field",
+           "GoalModule", "Outcome",
            "environment_class", "make_env"]  # fmt: skip

@@ -7,7 +7,8 @@ An environment turns N parameter vectors (N, P) in [-1, 1] into N outcomes, one 
 - ``context_fields``: what the world looks like before an episode, read with ``context()`` before it and reported
   again in its outcome; empty when every episode starts from the same state (the start is then in the config).
 - ``observe(outcome)``: the agent's images of outcomes, (N, *observation_shape) uint8.
-- ``engineered``: the hand-designed goal space, as modules of outcome fields (the flat space concatenates them).
+- ``engineered``: the hand-designed goal space, as modules of outcome fields (the flat space concatenates them);
+  ``engineered_context`` the context fields its contextual key starts with (None: every float context field).
 - Randomness is the environment's own: ``seed(seed)`` starts its stream, and episode i of a run depends only on
   the seed, i and (for a ``stateful`` world) the episodes before it, never on how ``rollout`` calls are batched.
   ``seed(seed, after=done)`` resumes the stream after the recorded episodes ``done``, so a resumed run continues
@@ -38,6 +39,7 @@ class Field:
     shape: tuple[int, ...]
     dtype: str = "float64"
     doc: str = ""
+    missing: bool = False  # NaN marks a value a sensor could not measure (a ball the camera did not find)
 
 
 @dataclass(frozen=True)
@@ -87,6 +89,7 @@ class Environment(ABC):
     context_fields: tuple[Field, ...] = ()
     evaluated: ClassVar[str]
     engineered: ClassVar[tuple[GoalModule, ...]]
+    engineered_context: ClassVar[tuple[str, ...] | None] = None
     observation_shape: ClassVar[tuple[int, ...] | None] = (64, 64, 3)
     stateful: ClassVar[bool] = False
 

@@ -56,4 +56,5 @@ def _check_fields(name: str, outcome: Outcome, fields, n: int) -> None:
         assert value.shape == (n, *field.shape), f"{name}: {field.name} has shape {value.shape}"
         assert np.can_cast(value.dtype, field.dtype, "same_kind"), f"{name}: {field.name} is {value.dtype}"
         if value.dtype.kind == "f":
-            assert np.isfinite(value).all(), f"{name}: {field.name} has non-finite values"
+            finite = np.isfinite(value) | (field.missing & np.isnan(value))
+            assert finite.all(), f"{name}: {field.name} has non-finite values"
