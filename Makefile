@@ -108,11 +108,16 @@ $(FIGURES)/stats/welch_%.csv: notebooks/05_statistics.ipynb $(D)/%/results.json 
 # the robot figures read whatever logs ROBOT_LOGS holds (the archive, or real hardware's): never regenerated here
 ROBOT_LOGS ?= robot_logs
 ROBOT_LOG_FILES := $(wildcard $(ROBOT_LOGS)/*/manifest.json $(ROBOT_LOGS)/*/episodes.jsonl*)
-ROBOT_FIGS := $(if $(ROBOT_LOG_FILES),$(FIGURES)/fig6_robot_coverage.json $(FIGURES)/fig7_robot_scatter.json)
+ROBOT_MODEL := $(wildcard $(ROBOT_LOGS)/models/robot-vae.npz)
+ROBOT_FIGS := $(if $(ROBOT_LOG_FILES),$(FIGURES)/fig6_robot_coverage.json $(FIGURES)/fig7_robot_scatter.json) \
+  $(if $(ROBOT_MODEL),$(FIGURES)/fig8_robot_goal_space.json)
 $(FIGURES)/fig6_robot_coverage.json: notebooks/06_figure6_robot_coverage.ipynb $(ROBOT_LOG_FILES) $(CLAIMS) | $(STAMP)
 	$(call notebook,$<,06_figure6_robot_coverage,--param robot_logs=$(ROBOT_LOGS) --param claims=$(CLAIMS))
 $(FIGURES)/fig7_robot_scatter.json: notebooks/07_figure7_robot_scatter.ipynb $(ROBOT_LOG_FILES) | $(STAMP)
 	$(call notebook,$<,07_figure7_robot_scatter,--param robot_logs=$(ROBOT_LOGS))
+
+$(FIGURES)/fig8_robot_goal_space.json: notebooks/08_robot_goal_space.ipynb $(ROBOT_MODEL) $(ROBOT_LOG_FILES) | $(STAMP)
+	$(call notebook,$<,08_robot_goal_space,--param robot_logs=$(ROBOT_LOGS))
 
 $(REPORT): $(CLAIMS) $(MODELS) $(FIGS) $(ROBOT_FIGS)
 	$(TIMED) $(IMGEP) report --claims $(CLAIMS) $(foreach c,$(CAMPAIGNS),--campaign $(D)/$(c)/results.json \
@@ -125,8 +130,8 @@ ROBOT_EPISODES ?= 5000
 ROBOT_DATASET_N ?= 10000
 # 3,130 steps of 32: the robot VAE redraws the ball after about 1,500 (the robot's images are simpler than Arm-2-Balls')
 ROBOT_VAE_EPOCHS ?= 10
-# the learned-goal-space runs first: their chain (dataset, VAE training) is the longest
-ROBOT_ALGOS := rge-vae rge-online rge-efr rpe
+# the longest runs first (Online trains its own VAE), the shortest last, so that the two job slots end together
+ROBOT_ALGOS := rge-online rge-vae rge-efr rpe
 ROBOT_RUNS := $(foreach a,$(ROBOT_ALGOS),$(foreach s,$(ROBOT_SEEDS),$(R)/runs/$(a)-s$(s)/done))
 ROBOT_TIMED = $(PY) -m imgep.buildtimes record $(R)/build-times.jsonl $@ $^ $| --
 # a run interrupted part-way resumes from its log
@@ -136,13 +141,19 @@ capture = $(ROBOT_TIMED) $(IMGEP) capture --robot sim --algo $(1) --episodes $(R
 .PHONY: robot-logs
 robot-logs: $(STAMP)
 	@$(PY) -m imgep.buildtimes start $(R)/build-times.jsonl
+	@$(MAKE) --no-print-directory $(R)/datasets/arena.npz
 	@$(MAKE) --no-print-directory -j$(JOBS) $(R)/archived.done
 	@$(PY) -m imgep.buildtimes critical-path $(R)/build-times.jsonl
 	@du -sh $(ROBOT_LOGS)
-# the archive also keeps the robot VAE that RGE-VAE explored with (2 MB), for audits of its goal space
-$(R)/archived.done: $(ROBOT_RUNS) $(R)/models/robot-vae.npz
-	$(ROBOT_TIMED) $(IMGEP) robot-archive $(dir $(ROBOT_RUNS)) --out $(ROBOT_LOGS)
+# The robot VAE's training is listed first so that it starts at once beside the first run: make -j takes up a
+# prerequisite whose own prerequisites were still running only once the rest of the list is under way (so the
+# dataset is built before, on its own). Each run is archived as soon as it ends; the archive also keeps the VAE
+# (2 MB), for audits of RGE-VAE's goal space.
+$(R)/archived.done: $(R)/models/robot-vae.npz $(ROBOT_RUNS:done=archived)
 	mkdir -p $(ROBOT_LOGS)/models && cp $(R)/models/robot-vae.npz $(ROBOT_LOGS)/models/robot-vae.npz
+	touch $@
+$(R)/runs/%/archived: $(R)/runs/%/done
+	$(ROBOT_TIMED) $(IMGEP) robot-archive $(@D) --out $(ROBOT_LOGS)
 	touch $@
 $(R)/datasets/arena.npz: | $(STAMP)
 	$(ROBOT_TIMED) $(IMGEP) dataset --env ergojr-sim --n $(ROBOT_DATASET_N) --seed 0 --out $@ --overwrite

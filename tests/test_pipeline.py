@@ -46,7 +46,8 @@ def test_every_figure_table_and_the_report_are_built(build):
     assert (figures / "stats" / "welch_sim.md").exists()
     assert sorted(p.name for p in (figures / "notebooks").iterdir())[0].startswith("01_")
     report = (build / "paper" / "REPRODUCTION-tiny.md").read_text()
-    assert "## Claims" in report and "**pending**" in report and "fig5_coverage_sim.png" in report
+    assert "## Claims" in report and "fig5_coverage_sim.png" in report
+    assert "**undecided**" in report  # the tiny build's models are too small to decide their claims
 
 
 def test_sidecars_and_tables_match_the_data(build):
@@ -90,3 +91,20 @@ def test_an_unknown_profile_is_refused():
     env = {k: v for k, v in os.environ.items() if k not in ("MAKEFLAGS", "MFLAGS", "MAKELEVEL")}
     done = subprocess.run(["make", "figures", "PROFILE=huge"], cwd=ROOT, env=env, capture_output=True, text=True)
     assert done.returncode != 0 and "PROFILE=huge: no campaigns/huge/profile.mk" in done.stderr
+
+
+def test_the_robot_figures_come_from_the_archived_logs(build):
+    """`make figures` reads robot_logs/ as it is: Figures 6 and 7, the robot Welch tests and the robot claims."""
+    figures = build / "figures"
+    for stem in ("fig6_robot_coverage", "fig6_robot_coverage_polar", "fig7_robot_scatter", "fig8_robot_goal_space"):
+        assert (figures / f"{stem}.png").stat().st_size > 0, stem
+    results = json.loads((figures / "fig6_robot_coverage.json").read_text())["results"]
+    archived = sorted(p.name for p in (ROOT / "robot_logs").iterdir() if (p / "manifest.json").is_file())
+    assert sorted(r["name"] for r in results["runs"]) == archived
+    assert {r["source"] for r in results["runs"]} == {"simulator"}
+    for frame in ("arena-xy", "polar"):
+        rows = read_table(figures / "stats" / f"welch_robot_{frame}.csv")
+        assert {(r["a"], r["b"]) for r in rows} >= {("rge-efr", "rpe"), ("rge-vae", "rpe")}
+    report = (build / "paper" / "REPRODUCTION-tiny.md").read_text()
+    assert "## Robot claims (Figure 6)" in report and "simulated-ergojr (simulator)" in report
+    assert "[fig6_robot_coverage.png]" in report

@@ -262,3 +262,23 @@ def test_robot_claims_are_decided_in_two_frames_from_the_logs(tmp_path):
     vae_efr = rows["| On the robot, RGE-VAE (representation learned before exploration) is at least as good as RGE-EFR"]
     assert vae_efr.count("**reproduced**") == 1 and vae_efr.count("**not reproduced**") == 1  # worse in polar
     assert "[welch_robot_arena-xy.md]" in text and "[welch_robot_polar.md]" in text
+
+
+def test_robot_claims_on_a_failing_robot_vae_are_undecided(tmp_path):
+    dmp = write_campaign(tmp_path, FINALS)
+    figures, out = tmp_path / "figures", tmp_path / "paper" / "REPRODUCTION.md"
+    for name in ("fig5_coverage_sim", "fig2_goal_space"):
+        (figures / f"{name}.png").write_bytes(b"png")
+    rng = np.random.default_rng(2)
+    robot_figures(figures, {a: 0.05 + 0.01 * rng.standard_normal(8) for a in ("rpe", "rge-efr", "rge-vae",
+                                                                             "rge-online")})  # fmt: skip
+    goal = {"quality": {"ball": {"reconstructed": 400, "visible": 1000, "median_px": 0.8}}, "ball_r2": 0.3,
+            "model": {"fingerprint": "f" * 64, "training": {"epochs": 10, "n_images": 10000}},
+            "failures": ["ball redrawn in 400/1000 (< 98%)"], "online": [{"ball redrawn": 0.5, "images": 1000, "trained on": 2000}]}
+    (figures / "fig8_robot_goal_space.json").write_text(json.dumps(goal))
+    text = build_report(ROOT / "paper" / "claims.toml", [dmp], figures, out)
+    vae_row = next(line for line in text.splitlines() if line.startswith("| On the robot, RGE-VAE explores"))
+    assert vae_row.count("**undecided**") == 2 and "the robot VAE fails its goal-space check" in vae_row
+    efr_row = next(line for line in text.splitlines() if line.startswith("| On the robot, RGE-EFR explores"))
+    assert "**undecided**" not in efr_row or "fewer than 8 runs" in efr_row
+    assert "redraws the ball in 400 of 1000 held-out images" in text and "redraw the ball in 50% of 1000 of those images" in text

@@ -297,12 +297,17 @@ def _robot_section(claims: list[dict], settings: dict, figures: Path, claims_pat
     results, min_runs = side["results"], settings.get("robot_min_runs", 0)
     frames = [side["frame"]] + [f for f in results["frames"] if f != side["frame"]
                                 and (figures / "stats" / f"welch_robot_{f}.csv").is_file()]  # fmt: skip
+    goal_path = figures / "fig8_robot_goal_space.json"
+    goal = json.loads(goal_path.read_text()) if goal_path.is_file() else None
     columns = []
     for frame in frames[:2]:
         welch = {(r["a"], r["b"]): r for r in read_table(figures / "stats" / f"welch_robot_{frame}.csv")}
         decided = []
         for claim in claims:
-            if claim["test"] == "robot":
+            if goal and goal["failures"] and "rge-vae" in (claim["a"], claim["b"]):
+                verdict = {"ours": f"the robot VAE fails its goal-space check ({'; '.join(goal['failures'])}): "
+                           "this build cannot decide the claim", "verdict": "undecided"}  # fmt: skip
+            elif claim["test"] == "robot":
                 verdict = _welch_claim(claim, welch, claim["compare"], min_runs)
             else:
                 verdict = _robot_slope(claim, results, frame)
@@ -316,7 +321,25 @@ def _robot_section(claims: list[dict], settings: dict, figures: Path, claims_pat
             f"The tracker found the ball in {np.mean([r['detected'] for r in runs]):.1%} of the outcome frames"
             + (f"; the simulated ball moved in {np.mean(moved):.1%} of the episodes" if moved else "") + ". "
             f"A non-significant difference with fewer than {min_runs} runs is undecided.", "",
-            _claims_table(claims, columns, out), ""]  # fmt: skip
+            _claims_table(claims, columns, out), "", *_robot_models(goal), ""]  # fmt: skip
+
+
+def _robot_models(goal: dict | None) -> list[str]:
+    """What the robot's VAEs redraw (notebook 08), or nothing without its sidecar."""
+    if goal is None:
+        return []
+    q, training = goal["quality"]["ball"], goal["model"]["training"]
+    lines = [f"The robot VAE that RGE-VAE explored with (`{goal['model']['fingerprint'][:12]}`, {training['epochs']} "
+             f"epochs on {training['n_images']} images of the robot dataset) redraws the ball in {q['reconstructed']} "
+             f"of {q['visible']} held-out images (median distance {q['median_px'] or float('nan'):.2f} px); all its "
+             f"latents predict the ball's position with R² {goal['ball_r2']:.2f}; goal-space check: "
+             + ("passes" if not goal["failures"] else "fails: " + "; ".join(goal["failures"])) + "."]  # fmt: skip
+    if goal["online"]:
+        share = np.mean([m["ball redrawn"] for m in goal["online"]])
+        lines.append(f"The {len(goal['online'])} RGE-Online VAEs, each trained on the outcome images of its run's "
+                     f"first {goal['online'][0]['trained on']} random episodes, redraw the ball in {share:.0%} of "
+                     f"{goal['online'][0]['images']} of those images on average.")  # fmt: skip
+    return [" ".join(lines)]
 
 
 def _robot_slope(claim: dict, results: dict, frame: str) -> dict:

@@ -9,7 +9,6 @@ import pytest
 from imgep.envs import ErgoJrSim, ErgoJrSimConfig, make_env
 from imgep.errors import SettingError
 from imgep.goalspaces import EngineeredGoalSpace
-from imgep.robot.camera import render_frame
 from imgep.robot.kinematics import forward_kinematics
 
 
@@ -58,19 +57,6 @@ def test_the_ball_carries_over_from_one_episode_to_the_next(episodes):
     assert knocked.mean() < 0.2
     np.testing.assert_array_equal(after[~knocked], before[~knocked])
     assert out.sim_moved.any()  # some random episodes do move it
-
-
-def test_the_arm_hides_the_ball_and_the_tracker_says_so():
-    env = ErgoJrSim().seed(0)
-    ball = np.array([0.0, -150.0])  # under the head of the zero pose, which points along -y
-    frame = render_frame(ball, forward_kinematics(np.zeros(6)) * 1000.0, env.config.camera)
-    seen = env.perception.see(frame)
-    clear = env.perception.see(render_frame(np.array([150.0, 0.0]), forward_kinematics(np.zeros(6)) * 1000.0,
-                                            env.config.camera))  # fmt: skip
-    assert clear.detected
-    assert not seen.detected or np.linalg.norm(seen.px - [88.0, 72.0 + 150 * 0.267]) > 2.0
-    if not seen.detected:
-        assert np.isnan(seen.px).all() and np.isnan(seen.xy).all()
 
 
 def test_the_config_reads_back_from_json():

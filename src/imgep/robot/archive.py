@@ -6,7 +6,7 @@ What each archived run keeps (the README's "Robot logs" section says the same):
   arena frame, polar state, detected flag), the end effector and final joints from the measured angles, the settle
   wait, and the simulator's truth (ball centres, moved, contact, re-seeded): all that the figures, the tests and
   an audit of the coverage need;
-- the first ``full_trials`` seeds of each algorithm also keep the 48 parameters, goals and encodings of every
+- seeds below ``full_trials`` (seed 0 by default) also keep the 48 parameters, goals and encodings of every
   episode, and the measured joint trajectories and 64×64 context/outcome images of every ``image_every``-th one;
 - left out everywhere: the commanded joint trajectories (the DMP of the parameters recomputes them exactly), the
   simulator's ball velocity and final joints (only a resumed live run needs them), and the other runs' parameters,
@@ -16,7 +16,6 @@ What each archived run keeps (the README's "Robot logs" section says the same):
 from __future__ import annotations
 
 import shutil
-from collections import defaultdict
 from pathlib import Path
 
 from imgep.robot.log import MANIFEST, LogError, archive_run, read_run
@@ -48,25 +47,22 @@ def run_name(manifest: dict) -> str:
 
 
 def archive_runs(runs: list[Path], out: Path, *, full_trials: int = 1, image_every: int = 25) -> dict:
-    """Archive complete live logs ``runs`` into ``out``. An archived run of the same name is replaced only when it
-    came from the simulator (``make robot-logs`` regenerates those); a hardware log is never overwritten."""
+    """Archive complete live logs ``runs`` into ``out``, each on its own (``make robot-logs`` archives each run as
+    soon as it ends). An archived run of the same name is replaced only when it came from the simulator (make
+    robot-logs regenerates those); a hardware log is never overwritten."""
     out = Path(out)
     logs = [read_run(r) for r in runs]
     for log in logs:
         if len(log.records) != log.manifest.get("episodes"):
             raise LogError(f"{log.folder}: {len(log.records)} of {log.manifest.get('episodes')} episodes recorded; "
                            "archive complete runs only (finish it with imgep capture --resume)")  # fmt: skip
-    by_algo: dict[str, list] = defaultdict(list)
-    for log in logs:
-        by_algo[log.manifest["algo"]].append(log)
     total = {"runs": 0, "episodes": 0, "images": 0, "bytes": 0}
     out.mkdir(parents=True, exist_ok=True)
-    for group in by_algo.values():
-        for rank, log in enumerate(sorted(group, key=lambda g: g.manifest["seed"])):
-            summary = _archive_one(log, out, rank < full_trials, image_every)
-            for key in ("episodes", "images", "bytes"):
-                total[key] += summary[key]
-            total["runs"] += 1
+    for log in logs:
+        summary = _archive_one(log, out, log.manifest["seed"] < full_trials, image_every)
+        for key in ("episodes", "images", "bytes"):
+            total[key] += summary[key]
+        total["runs"] += 1
     return total
 
 

@@ -20,8 +20,6 @@ from collections.abc import Callable
 from datetime import UTC, datetime
 from pathlib import Path
 
-import numpy as np
-
 from imgep.algorithms import build_goal_space, get_algorithm
 from imgep.envs.base import Environment, Outcome
 from imgep.errors import ImgepError
@@ -29,7 +27,7 @@ from imgep.explorer import Explorer
 from imgep.fileio import jsonable
 from imgep.provenance import environment
 from imgep.robot import records
-from imgep.robot.log import LogError, RunWriter, read_run
+from imgep.robot.log import LogError, RunWriter
 
 ROBOT_ALGORITHMS = ("rpe", "rge-efr", "rge-vae", "rge-online")
 ROBOT_EXPLORE = {
@@ -209,10 +207,3 @@ def _replay(explorer: Explorer, env: Environment, log, fields) -> None:
         raise LogError(f"{log.folder / 'episodes.jsonl'}: {exc}") from None
     outcome = Outcome({f.name: data[f.name] for f in fields})
     env.seed(explorer.env_seed, after=outcome)
-
-
-def load_history(folder: Path, env: Environment) -> dict[str, np.ndarray]:
-    """Every outcome and context field of a log as history arrays (for audits), images when the log has them."""
-    log = read_run(folder)
-    fields = [f for f in (*env.outcome_fields, *env.context_fields) if f.name not in records.IMAGE_NAMES]
-    return records.arrays(log.records, log.images, fields, ("bootstrap", "explore", "exploit", "random"), 0)

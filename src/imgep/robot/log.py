@@ -23,7 +23,6 @@ exact floats and PNG, in three append-only files; a lock on episodes.jsonl keeps
 
 from __future__ import annotations
 
-import copy
 import gzip
 import json
 import os
@@ -570,7 +569,8 @@ def archive_run(
 ) -> dict:
     """Write the compact read-only form of the live log ``src`` into ``dst`` (absent or empty).
 
-    Each record less its image references goes through ``keep`` (a copy: it may edit it in place) and, gzipped,
+    Each record less its image references goes through ``keep`` (a new top-level dict whose nested values are the
+    source's, read for this call only: keep may drop keys at any depth) and, gzipped,
     into episodes.jsonl.gz; only the images of ``image_episodes`` are kept. ``fields`` says what ``keep`` dropped
     and ``note`` why; both go into the manifest's "archive" block. Returns the sizes written.
     """
@@ -604,7 +604,7 @@ def _archived_line(
     """One record's archived line; its images (when kept) are copied, crc-checked, onto ``frames``."""
     episode = record["episode"]
     where = f"{dst / ARCHIVED_EPISODES}: episode {episode}"
-    kept = keep(copy.deepcopy({key: value for key, value in record.items() if key != "images"}))
+    kept = keep({key: value for key, value in record.items() if key != "images"})
     if not isinstance(kept, dict) or kept.get("episode", episode) != episode or "images" in kept:
         raise LogError(f"{where}: keep must return a dict that keeps the record's 'episode' and adds no 'images'")
     out = {"episode": episode, **kept}

@@ -25,6 +25,7 @@ from imgep.robot.log import MANIFEST, read_run
 FRAMES = ("arena-xy", "polar", "crop-px")
 DEFAULT_FRAME = "arena-xy"
 EVERY = 50  # episodes between the curves' points
+ORDER = ("rpe", "rge-efr", "rge-vae", "rge-online")  # the paper's robot conditions, in its order
 
 
 def frame_points(log, frame: str) -> np.ndarray:
@@ -110,9 +111,12 @@ def final_coverage(results: dict, frame: str) -> dict[str, np.ndarray]:
 
 
 def curves(results: dict, frame: str) -> dict[str, dict]:
-    """The Figure 6 curves of ``frame``: {algo: {"episodes", "coverage" (n_runs, K), "runs"}}."""
-    return {algo: {"episodes": results["episodes"][algo], "coverage": np.asarray(e["coverage"]), "runs": e["runs"]}
-            for algo, e in results["groups"][frame].items()}  # fmt: skip
+    """The Figure 6 curves of ``frame``, RPE, RGE-EFR, RGE-VAE, RGE-Online first:
+    {algo: {"episodes", "coverage" (n_runs, K), "runs"}}."""
+    group = results["groups"][frame]
+    order = [a for a in ORDER if a in group] + sorted(set(group) - set(ORDER))
+    return {a: {"episodes": results["episodes"][a], "coverage": np.asarray(group[a]["coverage"]),
+                "runs": group[a]["runs"]} for a in order}  # fmt: skip
 
 
 def sources(results: dict) -> str:
