@@ -272,13 +272,18 @@ def test_robot_claims_on_a_failing_robot_vae_are_undecided(tmp_path):
     rng = np.random.default_rng(2)
     robot_figures(figures, {a: 0.05 + 0.01 * rng.standard_normal(8) for a in ("rpe", "rge-efr", "rge-vae",
                                                                              "rge-online")})  # fmt: skip
-    goal = {"quality": {"ball": {"reconstructed": 400, "visible": 1000, "median_px": 0.8}}, "ball_r2": 0.3,
-            "model": {"fingerprint": "f" * 64, "training": {"epochs": 10, "n_images": 10000}},
-            "failures": ["ball redrawn in 400/1000 (< 98%)"], "online": [{"ball redrawn": 0.5, "images": 1000, "trained on": 2000}]}
+    goal = {
+        "quality": {"ball": {"reconstructed": 400, "visible": 1000, "median_px": 0.8}},
+        "ball_r2": 0.3,
+        "model": {"fingerprint": "f" * 64, "training": {"epochs": 10, "n_images": 10000}},
+        "failures": ["ball redrawn in 400/1000 (< 98%)"],
+        "online": [{"ball redrawn": 0.5, "images": 1000, "trained on": 2000}],
+    }
     (figures / "fig8_robot_goal_space.json").write_text(json.dumps(goal))
     text = build_report(ROOT / "paper" / "claims.toml", [dmp], figures, out)
     vae_row = next(line for line in text.splitlines() if line.startswith("| On the robot, RGE-VAE explores"))
     assert vae_row.count("**undecided**") == 2 and "the robot VAE fails its goal-space check" in vae_row
     efr_row = next(line for line in text.splitlines() if line.startswith("| On the robot, RGE-EFR explores"))
     assert "**undecided**" not in efr_row or "fewer than 8 runs" in efr_row
-    assert "redraws the ball in 400 of 1000 held-out images" in text and "redraw the ball in 50% of 1000 of those images" in text
+    assert "redraws the ball in 400 of 1000 held-out images" in text
+    assert "redraw the ball in 50% of 1000 of those images" in text
