@@ -259,3 +259,12 @@ def test_reconstruct_and_kl_per_latent(trained, images):
 def test_encode_rejects_bad_batches(trained, images):
     with pytest.raises(ValueError, match="uint8"):
         trained.encode(images[:2].astype(np.float32) / 255)
+
+
+def test_the_robot_network_has_the_authors_size_and_the_command_line_offers_it():
+    from imgep.cli import ARCHITECTURES as CLI_ARCHITECTURES
+    from imgep.vae import ARCHITECTURES, Architecture, meta_network
+
+    assert CLI_ARCHITECTURES == ARCHITECTURES
+    sizes = {name: sum(p.numel() for p in meta_network(Architecture(name=name)).parameters()) for name in ARCHITECTURES}
+    assert sizes == {"cnn": 438_263, "darlacnn": 511_575}  # spec section 4.1: the shipped weight files' sizes
