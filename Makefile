@@ -179,6 +179,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench.py $(wildcard $(DATA)/paper/models/vae.npz)
 	$(PY) benchmarks/robot.py
+	$(PY) benchmarks/dxl.py
 	$(PY) benchmarks/pipeline.py
 
 # generated results of this profile only; robot_logs/ (raw archived data) is never touched by any target
