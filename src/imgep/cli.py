@@ -540,6 +540,7 @@ COMMANDS = {
     "coverage": cmd_coverage,
     "capture": lambda args: cli_robot.cmd_capture(args, sys.modules[__name__]),
     "robot-archive": lambda args: cli_robot.cmd_robot_archive(args, sys.modules[__name__]),
+    "calibrate": lambda args: cli_robot.cmd_calibrate(args, sys.modules[__name__]),
 }
 
 

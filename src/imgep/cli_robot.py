@@ -1,4 +1,5 @@
-"""The robot's commands: ``imgep capture`` (the episode loop into a robot log) and ``imgep robot-archive`` (the
+"""The robot's commands: ``imgep capture`` (the episode loop into a robot log, simulated or on a real arm),
+``imgep calibrate`` (the tracker and arena on live frames) and ``imgep robot-archive`` (the
 compact logs that ship in ``robot_logs/``). Registered by ``imgep.cli``; same error conventions."""
 
 from __future__ import annotations
@@ -7,7 +8,9 @@ import argparse
 import sys
 from pathlib import Path
 
-ROBOTS = ("sim",)  # the hardware issue adds "ergojr"
+import numpy as np
+
+ROBOTS = ("sim", "ergojr")
 
 
 def add_parsers(sub, types) -> None:
@@ -15,7 +18,12 @@ def add_parsers(sub, types) -> None:
     from imgep.robot.capture import ROBOT_ALGORITHMS
 
     cp = sub.add_parser("capture", help="run the robot episode loop and write a robot log folder")
-    cp.add_argument("--robot", choices=ROBOTS, required=True, help="sim: the simulated ErgoJr arena (ergojr-sim)")
+    cp.add_argument(
+        "--robot",
+        choices=ROBOTS,
+        required=True,
+        help="sim: the simulated ErgoJr arena (ergojr-sim); ergojr: a real arm (--port, --camera)",
+    )
     cp.add_argument("--algo", choices=ROBOT_ALGORITHMS, required=True)
     cp.add_argument("--episodes", type=types.positive_int, default=5000, help="the run's budget (default: 5000)")
     cp.add_argument("--seed", type=types.int_arg, default=0)
@@ -30,6 +38,26 @@ def add_parsers(sub, types) -> None:
     cp.add_argument("--noise", type=types.non_negative_float, help="σ of the perturbation (default: 0.4)")
     cp.add_argument("--online-epochs", type=types.positive_int, help="rge-online: epochs of its VAE (default: 20)")
     cp.add_argument("--no-progress", action="store_true")
+    hw = cp.add_argument_group("real hardware (--robot ergojr)")
+    hw.add_argument("--port", help="the motors' serial port (/dev/ttyUSB0) or a pyserial URL")
+    hw.add_argument("--baud", type=types.positive_int, default=1_000_000, help="default: 1000000")
+    hw.add_argument("--camera", help="camera index (0), device or URL, or a video file to replay")
+    hw.add_argument("--calibration", type=Path, help="thresholds and arena centre from imgep calibrate")
+    hw.add_argument("--period", type=types.positive_float, default=0.15,
+                    help="seconds between goals (default: the authors' 0.15)")  # fmt: skip
+    hw.add_argument("--reset-seconds", type=types.non_negative_float, default=1.0,
+                    help="the ramp to the all-zero pose before each episode (default: 1)")  # fmt: skip
+    hw.add_argument("--settle-seconds", type=types.non_negative_float, default=3.0,
+                    help="the wait when the ball moved (default: 3)")  # fmt: skip
+    hw.add_argument("--max-temp", type=types.positive_float, default=60.0, help="stop at this motor °C (default: 60)")
+    hw.add_argument("--dry-run", action="store_true", help="check the motors and the camera without moving")
+
+    cb = sub.add_parser("calibrate", help="measure the arena and check the ball tracker on live camera frames")
+    cb.add_argument("--camera", required=True, help="camera index (0), device or URL, or a video file")
+    cb.add_argument("--frames", type=types.positive_int, default=10, help="frames to measure on (default: 10)")
+    cb.add_argument("--out", type=Path, required=True, help="calibration file to write (.json), for capture")
+    cb.add_argument("--overlays", type=Path, help="also save each frame's masks and circles as PNGs in this folder")
+    cb.add_argument("--overwrite", action="store_true")
 
     ar = sub.add_parser("robot-archive", help="compact robot log folders into the archive that ships in git")
     ar.add_argument("runs", type=Path, nargs="+", help="robot log folders (complete runs)")
@@ -79,7 +107,7 @@ def cmd_capture(args: argparse.Namespace, types) -> int:
     from imgep.algorithms import get_algorithm
     from imgep.envs import make_env
     from imgep.errors import SettingError
-    from imgep.robot.capture import StopFlag, capture, robot_explore_config, robot_train_config
+    from imgep.robot.capture import robot_explore_config, robot_train_config
 
     algorithm = get_algorithm(args.algo)
     if algorithm.goal_space == "vae" and args.vae is None:
@@ -97,25 +125,99 @@ def cmd_capture(args: argparse.Namespace, types) -> int:
         train = robot_train_config(**({"epochs": args.online_epochs} if args.online_epochs else {}))
     except SettingError as exc:
         raise types.setting_flag(exc) from None
+    if args.robot == "sim" and any(getattr(args, k) for k in ("port", "camera", "calibration", "dry_run")):
+        raise types.UsageError("--port, --camera, --calibration and --dry-run are for --robot ergojr")
+    if args.robot == "ergojr":
+        return _hardware(args, types, explore, model, train)
     _check_out(args.out, args.resume, types)
     env = make_env("ergojr-sim")
-    stop = StopFlag()
+    result = _run(args, types, env, explore, model, train, {"command": sys.argv[1:]})
+    return _report(args, env, result)
+
+
+def _run(args, types, env, explore, model, train, extra: dict) -> dict:
+    from imgep.errors import SettingError
+    from imgep.robot.capture import StopFlag, capture
+
+    stop = StopFlag(args.out / "STOP")
     with stop, _episode_bar(args.episodes, not args.no_progress) as progress:
         try:
-            result = capture(env, algo=args.algo, explore=explore, seed=args.seed, out=args.out, resume=args.resume,
-                             model=model, model_path=args.vae, train_config=train, stop=stop, progress=progress,
-                             extra_manifest={"command": sys.argv[1:]})  # fmt: skip
+            return capture(env, algo=args.algo, explore=explore, seed=args.seed, out=args.out, resume=args.resume,
+                           model=model, model_path=args.vae, train_config=train, stop=stop, progress=progress,
+                           extra_manifest=extra)  # fmt: skip
         except SettingError as exc:
             raise types.UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else \
                 types.setting_flag(exc) from None  # fmt: skip
-    robot = result["summary"].get("robot", {})
+
+
+def _report(args, env, result: dict) -> int:
+    moved = result["summary"].get("robot", {}).get("ball_moved")
+    seen = f"; ball moved in {moved:.1%} of episodes" if moved is not None else ""
     print(f"{args.algo} on {env.name} (seed {args.seed}): {result['episodes']} of {args.episodes} episodes "
-          f"({result['ran']} now, {result['episodes_per_second']:,.0f} episodes/s); ball moved in "
-          f"{robot.get('ball_moved', float('nan')):.1%} of episodes -> {args.out}")  # fmt: skip
+          f"({result['ran']} now, {result['episodes_per_second']:,.1f} episodes/s){seen} -> {args.out}")  # fmt: skip
     if not result["complete"]:
         print(f"stopped after episode {result['episodes'] - 1}; the same command with --resume continues",
               file=sys.stderr)  # fmt: skip
         return 130
+    return 0
+
+
+def _hardware(args, types, explore, model, train) -> int:
+    """--robot ergojr: connect the arm and the camera, then run (or --dry-run) with the torque off on every exit."""
+    from imgep.envs.ergojr_hardware import ErgoJrHardware, ErgoJrHardwareConfig
+    from imgep.robot.calibrate import load_calibration
+    from imgep.robot.dxl.bus import Bus
+    from imgep.robot.ergojr import ErgoJr, ErgoJrLimits
+
+    if not args.port or not args.camera:
+        raise types.UsageError("--robot ergojr: needs --port (the motors) and --camera (index, device or file)")
+    if not args.dry_run:
+        _check_out(args.out, args.resume, types)
+    tracker, calibration = load_calibration(args.calibration) if args.calibration else (None, None)
+    config = ErgoJrHardwareConfig(control_period=args.period, settle_seconds=args.settle_seconds,
+                                  reset_seconds=args.reset_seconds,
+                                  **({"tracker": tracker} if tracker else {}))  # fmt: skip
+    try:
+        bus = Bus(args.port, args.baud)
+    except OSError as exc:
+        raise types.UsageError(f"--port {args.port}: cannot open it ({exc})") from None
+    arm = ErgoJr(bus, ErgoJrLimits(max_temperature=args.max_temp))
+    try:
+        arm.connect()
+        camera = _open_camera(args.camera)
+        env = ErgoJrHardware(config, arm=arm, camera=camera, calibration=calibration)
+        try:
+            if args.dry_run:
+                return _dry_run(arm, env)
+            arm.torque(True)
+            extra = {"command": sys.argv[1:], "port": args.port, "baudrate": args.baud, **arm.describe(),
+                     "camera_source": getattr(camera, "describe", dict)()}  # fmt: skip
+            result = _run(args, types, env, explore, model, train, extra)
+        finally:
+            env.close()
+    finally:
+        bus.close()
+    return _report(args, env, result)
+
+
+def _open_camera(source: str):
+    from imgep.robot.opencv_camera import OpenCVCamera, VideoFileCamera
+
+    if source.isdigit():
+        return OpenCVCamera(int(source))
+    if Path(source).is_file():
+        return VideoFileCamera(source, loop=True)  # a recorded session replayed
+    return OpenCVCamera(source)
+
+
+def _dry_run(arm, env) -> int:
+    state = arm.read_state()
+    calibration = env.calibration  # measured on a first frame unless a calibration file gave it
+    seen = env.perception.see(env.camera.read()[1])
+    print(f"motors {[m.id for m in arm.motors]} (model 350, firmware {sorted({m.firmware for m in arm.motors})}): "
+          f"positions {np.round(state['position_deg'], 1).tolist()} deg, temperatures "
+          f"{state['temperature'].tolist()} °C, torque off; camera: arena at {calibration.centre_px} px "
+          f"(radius {calibration.radius_px:.1f}), ball {'found' if seen.detected else 'NOT found'}")  # fmt: skip
     return 0
 
 
@@ -125,6 +227,31 @@ def _check_out(out: Path, resume: bool, types) -> None:
             raise types.UsageError(f"--resume: {out} holds no robot log (no manifest.json) to continue")
     elif out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise types.UsageError(f"--out {out}: already holds files (pass --resume to continue its log)")
+
+
+def cmd_calibrate(args: argparse.Namespace, types) -> int:
+    from imgep.robot.calibrate import calibrate, save_calibration, save_overlays
+    from imgep.robot.camera import CameraConfig
+    from imgep.robot.perception import Calibration
+    from imgep.robot.tracker import BallTracker, TrackerConfig
+
+    types.refuse_existing(args.out, args.overwrite)
+    camera = _open_camera(args.camera)
+    try:
+        frames = [camera.read()[1] for _ in range(args.frames)]
+    finally:
+        camera.close()
+    tracker = TrackerConfig()
+    calib = calibrate(frames, tracker, CameraConfig(), getattr(camera, "describe", dict)())
+    save_calibration(args.out, calib)
+    if args.overlays is not None:
+        arena = calib["arena"]
+        save_overlays(frames, args.overlays, BallTracker(tracker), Calibration(tuple(arena["centre_px"]),
+                                                                               arena["radius_px"]))  # fmt: skip
+    centre = [round(c, 1) for c in calib["arena"]["centre_px"]]
+    print(f"arena centre {centre} px, radius {calib['arena']['radius_px']:.1f} px; ball found "
+          f"in {calib['ball_found']:.0%} of {args.frames} frames -> {args.out}")  # fmt: skip
+    return 0
 
 
 def cmd_robot_archive(args: argparse.Namespace, types) -> int:

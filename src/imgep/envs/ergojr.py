@@ -226,7 +226,7 @@ class ErgoJrSim(Environment):
         run = self.arena.run(self._ball, trace.path_deg, rng=rng)
         seen = self.perception.see(self._frame(run.state, trace.final_deg, rng))
         moved, contact, reseeded, settle = run.moved, run.contact, run.reseeded or self._reseeded, 0.0
-        if self._should_wait(before, seen):
+        if settle_needed(before, seen, cfg.settle_angle):
             still = self.arena.run(run.state, trace.final_deg[None], settle_seconds=cfg.settle_seconds, rng=rng)
             run, settle = still, cfg.settle_seconds
             moved, reseeded = moved or still.moved, reseeded or still.reseeded
@@ -249,12 +249,13 @@ class ErgoJrSim(Environment):
         self._episode, self._context = self._episode + 1, None
         return Outcome({**arrays, **context.arrays})
 
-    def _should_wait(self, before: Sighting, after: Sighting) -> bool:
-        """The settle rule: the tracked angle changed by more than ``settle_angle`` (wrapped), or the ball was seen
-        in only one of the two frames (the robot cannot tell whether it moved, so it waits)."""
-        if before.detected != after.detected:
-            return True
-        if not before.detected:
-            return False
-        change = wrapped_angle_change(np.arctan2(*before.xy[::-1]), np.arctan2(*after.xy[::-1]))
-        return abs(float(change)) > self.config.settle_angle
+
+def settle_needed(before: Sighting, after: Sighting, angle: float) -> bool:
+    """The settle rule: the tracked angle changed by more than ``angle`` (wrapped), or the ball was seen in only one
+    of the two frames (the robot cannot tell whether it moved, so it waits)."""
+    if before.detected != after.detected:
+        return True
+    if not before.detected:
+        return False
+    change = wrapped_angle_change(np.arctan2(*before.xy[::-1]), np.arctan2(*after.xy[::-1]))
+    return abs(float(change)) > angle

@@ -47,12 +47,20 @@ ROBOT_ONLINE_EPOCHS = 20
 
 
 class StopFlag:
-    """Set by SIGINT/SIGTERM while ``installed``: the loop stops after the current episode (a second Ctrl-C
-    interrupts at once)."""
+    """Set by SIGINT/SIGTERM while entered, or by a ``stop_file`` appearing (an e-stop from another terminal): the
+    loop stops after the current episode (a second Ctrl-C interrupts at once)."""
 
-    def __init__(self) -> None:
-        self.requested = False
+    def __init__(self, stop_file: Path | None = None) -> None:
+        self._requested, self.stop_file = False, stop_file
         self._previous: dict = {}
+
+    @property
+    def requested(self) -> bool:
+        return self._requested or (self.stop_file is not None and self.stop_file.exists())
+
+    @requested.setter
+    def requested(self, value: bool) -> None:
+        self._requested = value
 
     def __enter__(self) -> StopFlag:
         for sig in (signal.SIGINT, signal.SIGTERM):
@@ -160,7 +168,11 @@ def capture(
             if stop is not None and stop.requested:
                 writer.event("stopped", episode=explorer.history.size, reason="stop requested")
                 break
-            _one_episode(explorer, env, writer, fields)
+            try:
+                _one_episode(explorer, env, writer, fields)
+            except ImgepError as exc:  # a fault (a motor, the bus, the camera): recorded; the caller stops the arm
+                writer.event("fault", episode=explorer.history.size, message=str(exc))
+                raise
             if progress:
                 progress(explorer.history.size)
         if explorer.done:
