@@ -12,7 +12,7 @@ from imgep.robot.camera import CameraConfig, render_frame
 from imgep.robot.dxl import protocol as p
 from imgep.robot.dxl.emulator import Chain, PtyEmulator
 from imgep.robot.log import read_run
-from imgep.robot.results import frame_points
+from imgep.robot.results import collect, frame_points
 
 
 @pytest.fixture
@@ -72,6 +72,8 @@ def test_a_short_session_on_the_emulated_arm_writes_the_robot_log(tmp_path, vide
     assert len(log.records) == 6 and "sim" not in log.records[0] and "health" in log.records[0]
     assert len(log.records[0]["measured_deg"]) == 40 and len(goals) > 6 * 40
     assert np.isfinite(frame_points(log, "arena-xy")).all()  # the ball was found in every outcome frame
+    results = collect(tmp_path)  # what make figures reads: the hardware log like the archived ones
+    assert [(r["robot"], r["source"], r["episodes"]) for r in results["runs"]] == [("poppy-ergojr", "hardware", 6)]
 
 
 def test_a_dry_run_moves_nothing(tmp_path, video):
@@ -168,3 +170,52 @@ def test_a_stop_file_ends_the_run_after_the_episode_with_the_torque_off(tmp_path
         assert torque_off_everywhere(emu)
     log = read_run(out)
     assert log.events()[-1]["kind"] == "stopped" and 2 <= len(log.records) < 500
+
+
+@pytest.mark.parametrize(
+    ("fault", "message"),
+    [
+        (lambda chain: chain.faults.drop_ids.add(3), "motor 3: "),  # stops answering
+        (lambda chain: chain.faults.corrupt_ids.add(5), "motor 5: "),  # every reply garbled
+        (lambda chain: setattr(chain.motors[6], "forced_error", 0x01), "motor 6: "),  # an error bit in its status
+    ],
+)
+def test_a_fault_mid_run_stops_it_with_the_torque_off_and_nothing_recorded_lost(tmp_path, video, fault, message):
+    import time
+
+    out = tmp_path / "run"
+    with PtyEmulator(Chain()) as emu:
+        args = [
+            "capture",
+            "--robot",
+            "ergojr",
+            "--port",
+            emu.port,
+            "--camera",
+            video,
+            "--algo",
+            "rpe",
+            "--episodes",
+            500,
+            "--period",
+            0.002,
+            "--reset-seconds",
+            0.01,
+            "--settle-seconds",
+            0,
+            "--out",
+            out,
+        ]
+        proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)  # fmt: skip
+        deadline = time.monotonic() + 60
+        while not (out / "episodes.jsonl").is_file() or (out / "episodes.jsonl").read_bytes().count(b"\n") < 3:
+            assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+            time.sleep(0.02)
+        fault(emu.chain)
+        _, stderr = proc.communicate(timeout=60)
+        assert proc.returncode == 2
+        assert stderr.strip().splitlines()[-1].startswith(f"error: imgep capture: {message}")
+        assert torque_off_everywhere(emu)
+    log = read_run(out, check_images=True)
+    assert log.torn is None and len(log.records) >= 3 and log.events()[-1]["kind"] == "fault"
