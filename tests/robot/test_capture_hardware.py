@@ -132,38 +132,25 @@ def test_calibrate_writes_the_file_capture_uses(tmp_path, video):
     assert refused.returncode == 2 and f"calibration file {bad}" in refused.stderr
 
 
-def test_a_stop_file_ends_the_run_after_the_episode_with_the_torque_off(tmp_path, video):
+def long_run_started(emu, video, out, episodes: int) -> subprocess.Popen:
+    """A 500-episode RPE capture in a subprocess, once its log holds ``episodes`` episodes."""
     import time
 
+    args = ["capture", "--robot", "ergojr", "--port", emu.port, "--camera", video, "--algo", "rpe", "--episodes", 500,
+            "--period", 0.002, "--reset-seconds", 0.01, "--settle-seconds", 0, "--out", out]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (out / "episodes.jsonl").is_file() or (out / "episodes.jsonl").read_bytes().count(b"\n") < episodes:
+        assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
+        time.sleep(0.02)
+    return proc
+
+
+def test_a_stop_file_ends_the_run_after_the_episode_with_the_torque_off(tmp_path, video):
     out = tmp_path / "run"
     with PtyEmulator(Chain()) as emu:
-        args = [
-            "capture",
-            "--robot",
-            "ergojr",
-            "--port",
-            emu.port,
-            "--camera",
-            video,
-            "--algo",
-            "rpe",
-            "--episodes",
-            500,
-            "--period",
-            0.002,
-            "--reset-seconds",
-            0.01,
-            "--settle-seconds",
-            0,
-            "--out",
-            out,
-        ]
-        proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args)], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)  # fmt: skip
-        deadline = time.monotonic() + 60
-        while not (out / "episodes.jsonl").is_file() or (out / "episodes.jsonl").read_bytes().count(b"\n") < 2:
-            assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
-            time.sleep(0.02)
+        proc = long_run_started(emu, video, out, episodes=2)
         (out / "STOP").write_text("")  # the e-stop of the README: from another terminal
         _, stderr = proc.communicate(timeout=60)
         assert proc.returncode == 130 and "--resume continues" in stderr
@@ -181,37 +168,9 @@ def test_a_stop_file_ends_the_run_after_the_episode_with_the_torque_off(tmp_path
     ],
 )
 def test_a_fault_mid_run_stops_it_with_the_torque_off_and_nothing_recorded_lost(tmp_path, video, fault, message):
-    import time
-
     out = tmp_path / "run"
     with PtyEmulator(Chain()) as emu:
-        args = [
-            "capture",
-            "--robot",
-            "ergojr",
-            "--port",
-            emu.port,
-            "--camera",
-            video,
-            "--algo",
-            "rpe",
-            "--episodes",
-            500,
-            "--period",
-            0.002,
-            "--reset-seconds",
-            0.01,
-            "--settle-seconds",
-            0,
-            "--out",
-            out,
-        ]
-        proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args)], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)  # fmt: skip
-        deadline = time.monotonic() + 60
-        while not (out / "episodes.jsonl").is_file() or (out / "episodes.jsonl").read_bytes().count(b"\n") < 3:
-            assert time.monotonic() < deadline and proc.poll() is None, proc.communicate()
-            time.sleep(0.02)
+        proc = long_run_started(emu, video, out, episodes=3)
         fault(emu.chain)
         _, stderr = proc.communicate(timeout=60)
         assert proc.returncode == 2

@@ -109,7 +109,36 @@ CONTEXT_FIELDS = (
 )
 
 
-class ErgoJrSim(Environment):
+class RobotArena(Environment):
+    """What the simulated and the real arena share: the context taken once per episode (``_capture_context`` returns
+    the row first), episodes run one after another (``_episode_outcome``), the ball state last seen."""
+
+    stateful = True
+    _context: tuple | None = None
+    _last_seen: np.ndarray
+
+    def context(self) -> Outcome:
+        if self._context is None:
+            self._context = self._capture_context()
+        return self._context[0]
+
+    def rollout(self, params: np.ndarray) -> Outcome:
+        params = np.asarray(params, dtype=np.float64)
+        if params.ndim != 2 or params.shape[1] != self.n_params:
+            raise ValueError(f"parameters must have shape (N, {self.n_params}), got {params.shape}")
+        return Outcome.concat([self._episode_outcome(p) for p in params]) if len(params) else self.empty_outcome(0)
+
+    def observe(self, outcome: Outcome) -> np.ndarray:
+        return outcome.image
+
+    def _state_seen(self, seen: Sighting) -> np.ndarray:
+        """The ball's polar state in a frame: what the tracker found, or the last state seen when it lost the ball."""
+        if seen.detected:
+            self._last_seen = seen.features
+        return self._last_seen
+
+
+class ErgoJrSim(RobotArena):
     """The simulated ErgoJr arena; episodes run one after another (the ball carries over)."""
 
     name = "ergojr-sim"
@@ -120,7 +149,6 @@ class ErgoJrSim(Environment):
     evaluated = "ball"
     engineered = (GoalModule("ball+eef", ("ball_state", "eef")),)
     engineered_context = ("context_state",)
-    stateful = True
 
     def __init__(self, config: ErgoJrSimConfig | None = None, **overrides: object) -> None:
         super().__init__(config, **overrides)
@@ -162,20 +190,6 @@ class ErgoJrSim(Environment):
     def calibration(self):
         return self.perception.calibration
 
-    def context(self) -> Outcome:
-        if self._context is None:
-            self._context = self._capture_context()
-        return self._context[0]
-
-    def rollout(self, params: np.ndarray) -> Outcome:
-        params = np.asarray(params, dtype=np.float64)
-        if params.ndim != 2 or params.shape[1] != self.n_params:
-            raise ValueError(f"parameters must have shape (N, {self.n_params}), got {params.shape}")
-        return Outcome.concat([self._episode_outcome(p) for p in params]) if len(params) else self.empty_outcome(0)
-
-    def observe(self, outcome: Outcome) -> np.ndarray:
-        return outcome.image
-
     def summary(self, outcome: Outcome) -> dict:
         n = max(len(outcome), 1)
         return {"robot": {
@@ -203,9 +217,7 @@ class ErgoJrSim(Environment):
         moved = self.arena.run(self._ball, reset_path(self._joints, self.config.motors), rng=rng)
         self._ball, self._joints = moved.state, ZERO_POSE.copy()
         seen = self.perception.see(self._frame(self._ball, ZERO_POSE, rng))
-        state = seen.features if seen.detected else self._last_seen
-        if seen.detected:
-            self._last_seen = seen.features
+        state = self._state_seen(seen)
         row = Outcome({
             "context_state": state[None].copy(),
             "context_ball": seen.xy[None],
@@ -232,9 +244,7 @@ class ErgoJrSim(Environment):
             moved, reseeded = moved or still.moved, reseeded or still.reseeded
             seen = self.perception.see(self._frame(run.state, trace.final_deg, rng))
         self._ball, self._joints = run.state, trace.final_deg.copy()
-        state = seen.features if seen.detected else self._last_seen
-        if seen.detected:
-            self._last_seen = seen.features
+        state = self._state_seen(seen)
         measured = trace.measured_deg[-1]
         eef_m = forward_kinematics(measured)[-1]
         outcome = {

@@ -19,8 +19,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from imgep.envs.base import Environment, Field, Outcome
-from imgep.envs.ergojr import CONTEXT_FIELDS, EEF_HIGH, EEF_LOW, OUTCOME_FIELDS, ErgoJrSim, _nested, settle_needed
+from imgep.envs.base import Field, Outcome
+from imgep.envs.ergojr import (
+    CONTEXT_FIELDS,
+    EEF_HIGH,
+    EEF_LOW,
+    OUTCOME_FIELDS,
+    ErgoJrSim,
+    RobotArena,
+    _nested,
+    settle_needed,
+)
 from imgep.errors import check_settings
 from imgep.primitives import DMP
 from imgep.robot.camera import Camera, CameraConfig
@@ -67,7 +76,7 @@ class ErgoJrHardwareConfig:
         )
 
 
-class ErgoJrHardware(Environment):
+class ErgoJrHardware(RobotArena):
     """The arena on real hardware: ``arm`` (connected), ``camera`` and, if known, the arena ``calibration``."""
 
     name = "ergojr"
@@ -78,7 +87,6 @@ class ErgoJrHardware(Environment):
     evaluated = "ball"
     engineered = ErgoJrSim.engineered
     engineered_context = ErgoJrSim.engineered_context
-    stateful = True
 
     def __init__(self, config: ErgoJrHardwareConfig | None, *, arm: ErgoJr, camera: Camera,
                  calibration: Calibration | None = None, clock: Callable[[], float] = time.monotonic,
@@ -108,20 +116,6 @@ class ErgoJrHardware(Environment):
         self._context = None
         return self
 
-    def context(self) -> Outcome:
-        if self._context is None:
-            self._context = self._capture_context()
-        return self._context[0]
-
-    def rollout(self, params: np.ndarray) -> Outcome:
-        params = np.asarray(params, dtype=np.float64)
-        if params.ndim != 2 or params.shape[1] != self.n_params:
-            raise ValueError(f"parameters must have shape (N, {self.n_params}), got {params.shape}")
-        return Outcome.concat([self._episode(row) for row in params])
-
-    def observe(self, outcome: Outcome) -> np.ndarray:
-        return outcome.image
-
     def summary(self, outcome: Outcome) -> dict:
         n = len(outcome)
         return {"robot": {"ball_detected": float(outcome.ball_detected.mean()) if n else None,
@@ -145,9 +139,7 @@ class ErgoJrHardware(Environment):
                         "retries": self.arm.bus.counters.retries}  # fmt: skip
         self._goto(np.zeros(6), self.config.reset_seconds)
         seen = self._look()
-        state = seen.features if seen.detected else self._last_seen
-        if seen.detected:
-            self._last_seen = seen.features
+        state = self._state_seen(seen)
         row = Outcome({"context_state": state[None].copy(), "context_ball": seen.xy[None], "context_px": seen.px[None],
                        "context_detected": np.array([seen.detected]), "context_image": seen.image[None]})  # fmt: skip
         return row, seen
@@ -175,7 +167,7 @@ class ErgoJrHardware(Environment):
         speeds = {i: p.u16(int(u)) for i, u in zip(MOTOR_IDS, units, strict=True)}
         self.arm.bus.sync_write(p.MOVING_SPEED_ADDR, 2, speeds)
 
-    def _episode(self, params: np.ndarray) -> Outcome:
+    def _episode_outcome(self, params: np.ndarray) -> Outcome:
         self.context()
         context, before = self._context
         cfg = self.config
@@ -199,9 +191,7 @@ class ErgoJrHardware(Environment):
         if settle_needed(before, seen, cfg.settle_angle):
             self.sleep(cfg.settle_seconds)
             seen, settle = self._look(), cfg.settle_seconds
-        state = seen.features if seen.detected else self._last_seen
-        if seen.detected:
-            self._last_seen = seen.features
+        state = self._state_seen(seen)
         eef_m = forward_kinematics(measured[-1])[-1]
         health = self._health
         outcome = {
