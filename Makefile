@@ -147,7 +147,7 @@ robot-logs: $(STAMP)
 	@du -sh $(ROBOT_LOGS)
 # The robot VAE's training is listed first so that it starts at once beside the first run: make -j takes up a
 # prerequisite whose own prerequisites were still running only once the rest of the list is under way (so the
-# dataset is built before, on its own). Each run is archived as soon as it ends; the archive also keeps the VAE
+# dataset is built before, on its own). Each run is archived by a step of its own (two at a time); the archive also keeps the VAE
 # (2 MB), for audits of RGE-VAE's goal space.
 $(R)/archived.done: $(R)/models/robot-vae.npz $(ROBOT_RUNS:done=archived)
 	mkdir -p $(ROBOT_LOGS)/models && cp $(R)/models/robot-vae.npz $(ROBOT_LOGS)/models/robot-vae.npz
