@@ -45,22 +45,30 @@ TIMED = $(PY) -m imgep.buildtimes record $(D)/build-times.jsonl $@ $^ $| --
 notebook = $(TIMED) $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
   --out $(FIGURES)/notebooks/$(2).ipynb
 
-.PHONY: FORCE help setup figures build-figures test lint bench clean-results
+.PHONY: FORCE help setup lock figures build-figures test lint bench clean-results
 help:
 	@echo "make figures [PROFILE=paper|quick|tiny]  everything: dataset, VAEs, campaigns, figures, statistics, report"
 	@echo "make test                                 the test suite (what .ci/run runs)"
-	@echo "make setup                                only create $(VENV) from environment.lock"
+	@echo "make setup                                only create $(VENV) from environment.lock (hash-checked)"
+	@echo "make lock                                 rewrite environment.lock's sha256 hashes from its pins (tools/lock.py)"
 	@echo "make bench                                speed benchmarks (ratios to the authors' code, wall times)"
 	@echo "make lint                                 ruff"
 	@echo "make robot-logs                           regenerate the archived simulated robot logs in robot_logs/"
 	@echo "make clean-results [PROFILE=...]          delete that profile's generated data and figures (never robot_logs/)"
 
+# every file is checked against the lock's sha256 (a file republished under the same version is refused); the lock is
+# complete, hence --no-deps, and all wheels, so nothing is built. imgep itself is installed apart: hash mode refuses -e.
 setup: $(STAMP)
 $(STAMP): environment.lock pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet -r environment.lock
+	$(PY) -m pip install --quiet --require-hashes --no-deps --only-binary :all: -r environment.lock
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
 	touch $@
+
+# re-resolve environment.lock's pins with pip and rewrite it with each file's sha256 (`tools/lock.py --help`)
+lock:
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) tools/lock.py
 
 # the main job: sets up the environment first, then builds with JOBS parallel steps (the models, the longest
 # chain, are listed first among the report's prerequisites so that make starts them first)
