@@ -51,7 +51,7 @@ help:
 	@echo "make test                                 the test suite (what .ci/run runs)"
 	@echo "make setup                                only create $(VENV) from environment.lock (hash-checked)"
 	@echo "make lock                                 rewrite environment.lock's sha256 hashes from its pins (tools/lock.py)"
-	@echo "make bench                                speed benchmarks (ratios to the authors' code, wall times)"
+	@echo "make bench                                speed benchmarks (ratios to the authors' code, wall times, BLAS check)"
 	@echo "make lint                                 ruff"
 	@echo "make robot-logs                           regenerate the archived simulated robot logs in robot_logs/"
 	@echo "make clean-results [PROFILE=...]          delete that profile's generated data and figures (never robot_logs/)"
@@ -181,14 +181,15 @@ test: $(STAMP)
 	$(PY) -m pytest
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check src tests benchmarks
-	$(VENV)/bin/ruff format --check src tests benchmarks
+	$(VENV)/bin/ruff check src tests benchmarks tools
+	$(VENV)/bin/ruff format --check src tests benchmarks tools
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench.py $(wildcard $(DATA)/paper/models/vae.npz)
 	$(PY) benchmarks/robot.py
 	$(PY) benchmarks/dxl.py
 	$(PY) benchmarks/pipeline.py
+	$(PY) benchmarks/blas_check.py
 
 # generated results of this profile only; robot_logs/ (raw archived data) is never touched by any target
 clean-results:

@@ -1,11 +1,17 @@
 """Campaign specs: parsing, every refusal naming the file and key, and the plan of runs."""
 
+import json
 from pathlib import Path
 
 import pytest
 
 from imgep.algorithms import ONLINE_EPOCHS
 from imgep.campaign import CampaignSpecError, load_spec, plan
+from imgep.executors import run_campaign
+from imgep.formats.manifest import MANIFEST_FILE
+from imgep.formats.run import RECORD_FILE
+from imgep.numerics import platform_key
+from imgep.results import aggregate
 
 BASE = """
 name = "c"
@@ -129,3 +135,33 @@ def test_an_algorithm_with_another_model_is_a_tagged_condition_with_its_own_mode
         path.write_text(f'name = "t"\nepisodes = 100\nseeds = 1\nalgorithms = {algorithms}\n[models]\n{models}\n')
         with pytest.raises(CampaignSpecError, match=message):
             load_spec(path)
+
+
+def other_platform(numerics: dict) -> dict:
+    """The numerics platform of a machine with AVX-512 (numpy finds its level; torch runs its kernels)."""
+    other = json.loads(json.dumps(numerics))
+    other["numpy"]["found"] = [*other["numpy"]["found"], "X86_V4"]
+    other["torch"]["cpu_capability"] = "AVX512"
+    other["key"] = platform_key(other)
+    return other
+
+
+def test_the_manifest_says_whether_the_runs_share_one_numerics_platform(tmp_path):
+    spec = load_spec(write(tmp_path, 'name = "n"\nepisodes = 200\nseeds = 2\nalgorithms = ["rpe"]\n'))
+    manifest = run_campaign(spec, tmp_path / "root", log=lambda line: None)
+    (key, platform), = manifest["numerics"]["platforms"].items()  # fmt: skip
+    paths = [r["path"] for r in manifest["runs"]]
+    assert manifest["numerics"]["uniform"] is True and platform["runs"] == paths and platform["platform"]["torch"]
+    assert [r["numerics_key"] for r in manifest["runs"]] == [key, key]
+    # seed 1 as if another machine had computed it
+    record_path = tmp_path / "root" / paths[1] / RECORD_FILE
+    record = json.loads(record_path.read_text())
+    record["provenance"]["numerics"] = other = other_platform(record["provenance"]["numerics"])
+    record_path.write_text(json.dumps(record))
+    manifest = run_campaign(spec, tmp_path / "root", log=lambda line: None)
+    assert manifest["executed"] == 0 and manifest["numerics"]["uniform"] is False
+    platforms = manifest["numerics"]["platforms"]
+    assert {k: p["runs"] for k, p in platforms.items()} == {key: [paths[0]], other["key"]: [paths[1]]}
+    assert platforms[other["key"]]["platform"] == other and manifest["runs"][1]["numerics_key"] == other["key"]
+    results = aggregate(tmp_path / "root" / MANIFEST_FILE)
+    assert results["campaign_numerics"] == manifest["numerics"]

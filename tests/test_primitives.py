@@ -76,7 +76,7 @@ def test_rbf_clips_about_a_quarter_of_commands(rng):
     raw = rbf_basis() @ params.reshape(-1, 7, 7).transpose(0, 2, 1)
     assert 0.20 < np.mean(np.abs(raw) > 1) < 0.26  # spec: about 23 %
     traj = rbf.trajectories(params)
-    np.testing.assert_array_equal(traj, np.clip(raw, -1, 1))
+    np.testing.assert_allclose(traj, np.clip(raw, -1, 1), rtol=0, atol=1e-14)  # BLAS sums in another order
 
 
 def test_rbf_joint_major_layout():

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from imgep.metrics import reachable_ratio
-from imgep.report import ClaimsError, _undecided, build_report, evaluate, load_claims
+from imgep.numerics import numerics_platform, platform_key, platforms_of
+from imgep.report import ClaimsError, _numerics_warning, _undecided, build_report, evaluate, load_claims
 from imgep.results import write_results
 from imgep.stats import pairwise_tests, write_tables
 
@@ -121,10 +122,12 @@ def test_bad_claims_files(tmp_path, text, message):
         load_claims(path)
 
 
-def write_campaign(tmp_path, finals, name="sim", controller="dmp"):
+def write_campaign(tmp_path, finals, name="sim", controller="dmp", numerics=None):
     """A campaign's results file and Welch table; returns the (results, stats) pair build_report takes."""
     results = results_with(finals)
     results["campaign"], results["controllers"] = name, [controller]
+    if numerics is not None:
+        results["campaign_numerics"] = numerics
     results["groups"] = {controller: results["groups"]["dmp"]}
     write_results(tmp_path / "data" / name / "results.json", results)
     pairs = [p for p in load_claims(ROOT / "paper" / "claims.toml")["pairs"] if p[0] in finals and p[1] in finals]
@@ -157,6 +160,28 @@ def test_build_report_decides_each_campaign_side_by_side_and_refuses_missing_fig
     assert "| rge-efr | 3 | 0.610 | 0.010 | 0.600 |" in text  # the spread table of the dmp campaign
     assert "| dmp | rge-online | 56 | 2000 |" in text and "| rbf | rge-online |" in text
     assert "no goal-space check of betavae" in text  # the goal-space sidecar is missing: that claim stays pending
+
+
+def test_a_campaign_mixing_numerics_platforms_gets_a_one_line_warning(tmp_path):
+    here = numerics_platform(torch=False)
+    there = {**here, "machine": "aarch64"}
+    there["key"] = platform_key(there)
+    runs = [("runs/a", here), ("runs/b", there), ("runs/c", here)]
+    mixed = write_campaign(tmp_path, FINALS, numerics=platforms_of(runs))
+    uniform = write_campaign(tmp_path, FINALS, "sim-rbf", "rbf", platforms_of([("runs/a", here), ("runs/b", here)]))
+    figures, out = tmp_path / "figures", tmp_path / "paper" / "REPRODUCTION.md"
+    for name in ("fig5_coverage_sim", "fig5_coverage_sim-rbf", "fig2_goal_space"):
+        (figures / f"{name}.png").write_bytes(b"png")
+    text = build_report(ROOT / "paper" / "claims.toml", [mixed, uniform], figures, out)
+    (warning,) = [line for line in text.splitlines() if "numerics platform" in line]
+    assert warning.startswith("**Warning:** campaign `sim` mixes 2 numerics platforms")
+    assert f"`{here['key']}` (2 runs), `{there['key']}` (1 run)" in warning and "sim-rbf" not in warning
+    text = build_report(ROOT / "paper" / "claims.toml", [uniform], figures, out)
+    assert "numerics platform" not in text
+    older = {**results_with(FINALS), "campaign_numerics": platforms_of([("runs/a", here), ("runs/b", None)])}
+    assert _numerics_warning(older) == ["Note: campaign `sim` has 1 run without a recorded numerics platform (made "
+                                        "before the package recorded it).", ""]  # fmt: skip
+    assert _numerics_warning(results_with(FINALS)) == []  # results from before campaigns carried it
 
 
 def goal_sidecar(tmp_path, failures: dict[str, list[str]]):

@@ -51,6 +51,19 @@ def test_aggregate_gathers_every_run_in_order(campaign, tmp_path):
     assert source["path"] == entry["runs"][1]
 
 
+def test_the_runs_numerics_platform_is_carried_and_read_from_the_records_for_an_older_manifest(campaign):
+    path = campaign / MANIFEST_FILE
+    original = path.read_text()
+    manifest = json.loads(original)
+    results = aggregate(path)
+    assert results["campaign_numerics"] == manifest["numerics"] and manifest["numerics"]["uniform"] is True
+    try:
+        path.write_text(json.dumps({k: v for k, v in manifest.items() if k != "numerics"}))
+        assert aggregate(path)["campaign_numerics"] == manifest["numerics"]
+    finally:
+        path.write_text(original)
+
+
 def test_a_run_corrupted_after_the_campaign_stops_the_aggregation(campaign, tmp_path):
     manifest = json.loads((campaign / MANIFEST_FILE).read_text())
     history = campaign / manifest["runs"][2]["path"] / "history.npz"

@@ -209,6 +209,10 @@ def test_training_metadata(trained, images):
     assert description["architecture"] == {"name": "cnn", "image_size": 64, "channels": 3, "latents": 10}
     assert description["fingerprint"] == trained.fingerprint == vae.weights_fingerprint(trained.state_arrays())
     assert "format" not in description and "version" not in description  # the model file's meta holds them
+    numerics = meta["numerics"]  # recorded inside the training's settings: its thread count, its kernels
+    assert numerics["torch"]["intra_op_threads"] == meta["threads"] and f"-t{meta['threads']}-" in numerics["key"]
+    assert numerics["torch"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert (numerics["torch"]["onednn_isa"] is not None) == torch.backends.mkldnn.is_available()
 
 
 def test_same_seed_same_weights_and_global_state_restored(images):

@@ -150,6 +150,12 @@ def build_parser() -> Parser:
     tv.add_argument("--lr", type=positive_float)
     tv.add_argument("--batch-size", type=positive_int)
     tv.add_argument("--threads", type=positive_int, help="torch threads (default: all CPUs); weights depend on it")
+    tv.add_argument(
+        "--pin-numerics",
+        choices=("default", "avx2", "avx512"),
+        help="pin torch's CPU capability, oneDNN's ISA and MKL's code path to this level before torch loads "
+        "(default: IMGEP_PIN_NUMERICS's, else avx2 where the CPU has it; the model file records what ran)",
+    )
     tv.add_argument("--seed", type=int_arg, default=0)
     tv.add_argument("--out", type=Path, required=True, help="model file to write")
     tv.add_argument("--overwrite", action="store_true")
@@ -383,6 +389,13 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def cmd_train_vae(args: argparse.Namespace) -> int:
+    if args.pin_numerics:  # before anything below imports torch
+        from imgep.numerics import NumericsError, pin_torch_numerics
+
+        try:
+            pin_torch_numerics(args.pin_numerics)
+        except NumericsError as exc:
+            raise UsageError(f"--pin-numerics {exc}") from None
     from imgep.formats.dataset import DatasetFormatError, load_dataset
     from imgep.formats.model import save_vae
     from imgep.vae import PRESETS, train_vae

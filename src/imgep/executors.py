@@ -240,14 +240,22 @@ def _collect(results, total: int, started: float, log) -> list[str]:
 
 
 def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask]) -> dict:
-    """What the campaign holds now; the same runs give the same manifest (no timings: see LAST_RUN_FILE)."""
+    """What the campaign holds now; the same runs give the same manifest (no timings: see LAST_RUN_FILE).
+
+    Each run's entry names the key of the numerics platform its record names; ``numerics`` says whether they
+    are all one (``imgep.numerics.platforms_of``) and lists each platform with the runs it computed.
+    """
+    from imgep.numerics import platforms_of
     from imgep.provenance import environment
 
-    runs = []
+    runs, numerics = [], []
     for task in tasks:
         record, _ = load_run(Path(task.out))  # checked again: the manifest lists only runs that verify now
         summary = {k: v for k, v in _summary(task, record).items() if k != "wall_seconds"}
-        runs.append({**summary, "path": str(Path(task.out).relative_to(root))})
+        path = str(Path(task.out).relative_to(root))
+        platform = (record.get("provenance") or {}).get("numerics")
+        runs.append({**summary, "path": path, "numerics_key": platform["key"] if platform else None})
+        numerics.append((path, platform))
     return {
         "name": spec.name,
         "spec": str(spec.path),
@@ -262,4 +270,5 @@ def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask]) -> dict:
         "tasks": [asdict(t) for t in tasks],
         "runs": runs,
         "provenance": {k: v for k, v in environment().items() if k in ("versions", "git", "platform")},
+        "numerics": platforms_of(numerics),  # whether every run computed its floats on one numerics platform
     }

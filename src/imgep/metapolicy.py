@@ -2,6 +2,9 @@
 
 The archive grows in place (preallocated to the run's budget) and is stored dimension-major, so a query over a
 module's dimensions touches contiguous memory and never rebuilds an index. Ties go to the earliest episode.
+Distances are ``squared_distances``: summed in dimension order by elementwise operations, so the neighbour found
+is the same on every CPU (a BLAS product would round differently from one machine to another, and goal
+exploration amplifies a changed neighbour into a changed run).
 """
 
 from __future__ import annotations
@@ -18,8 +21,7 @@ class NearestNeighbourPolicy:
         self.noise, self.low, self.high = noise, low, high
         self.params = np.empty((capacity, n_params))
         self._codes = np.empty((dim, capacity))  # dimension-major copy of the encodings
-        self._scratch = np.empty((1, capacity))
-        self._norm_cache: dict[tuple[int, ...], tuple[np.ndarray, int]] = {}
+        self._scratch = np.empty((2, capacity))
         self.size = 0
         self._varied: set[tuple[int, ...]] = set()
 
@@ -44,19 +46,12 @@ class NearestNeighbourPolicy:
         """Index and squared distance of the archived encoding nearest to ``goal`` (d,) over ``dims``.
 
         Searches rows [start, size) and keeps ``best`` (from an earlier search of rows [0, start)) unless a
-        newer row is strictly nearer, which equals a full search over [0, size). The candidate is found with
-        ‖x‖² - 2 x·g (one BLAS call) and its distance recomputed exactly; only distances equal to ~1e-15
-        relative could be ordered differently from a direct computation.
+        newer row is strictly nearer, which equals a full search over [0, size).
         """
-        rows = self._rows(dims)
-        codes = self._codes[rows, start : self.size]
-        scores = self._scratch[0, : self.size - start]
-        np.dot(goal, codes, out=scores)
-        scores *= -2.0
-        scores += self._norms(dims, rows)[start : self.size]
+        codes = self._codes[self._rows(dims), start : self.size]
+        scores = squared_distances(codes, goal, self._scratch[:, : self.size - start])
         i = int(np.argmin(scores))
-        diff = codes[:, i] - goal
-        dist = float(diff @ diff)
+        dist = float(scores[i])
         if best is not None and not dist < best[1]:
             return best
         return start + i, dist
@@ -67,17 +62,6 @@ class NearestNeighbourPolicy:
             return slice(dims[0], dims[0] + len(dims))
         return list(dims)
 
-    def _norms(self, dims: tuple[int, ...], rows: slice | list[int]) -> np.ndarray:
-        """Squared norms of the archived encodings over ``dims``, extended to new rows as the archive grows."""
-        norms, filled = self._norm_cache.get(dims, (None, 0))
-        if norms is None:
-            norms = np.empty(self._codes.shape[1])
-        if filled < self.size:
-            block = self._codes[rows, filled : self.size]
-            norms[filled : self.size] = np.einsum("ij,ij->j", block, block)
-        self._norm_cache[dims] = (norms, self.size)
-        return norms
-
     def perturb(self, index: int, n: int, rng: np.random.Generator) -> np.ndarray:
         """n noisy copies of θ[index]: clip(θ + N(0, σ² I)), shape (n, P)."""
         out = rng.standard_normal((n, self.params.shape[1]))
@@ -85,3 +69,18 @@ class NearestNeighbourPolicy:
         out += self.params[index]
         np.clip(out, self.low, self.high, out=out)
         return out
+
+
+def squared_distances(points: np.ndarray, goal: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
+    """Σ_d (points[d] − goal[d])² for (D, S) points and a (D,) goal, summed in dimension order: (S,).
+
+    ``scratch`` (2, S) holds the result (row 0) and a work row; without it they are allocated.
+    """
+    out, term = np.empty((2, points.shape[1])) if scratch is None else scratch
+    np.subtract(points[0], goal[0], out=out)
+    out *= out
+    for d in range(1, len(goal)):
+        np.subtract(points[d], goal[d], out=term)
+        term *= term
+        out += term
+    return out

@@ -1,7 +1,7 @@
 """Motion primitives: parameter vectors -> joint trajectories, batched.
 
 Two controllers, both linear in their parameters before the final clip to [-1, 1], so each is
-precomputed once as a basis and a rollout of N parameter vectors is one matrix product:
+precomputed once as a basis and a rollout of N parameter vectors is a weighted sum of its columns (``basis_sum``):
 
 - ``dmp``: the paper's Dynamical Movement Primitive (7 basis functions + 1 end position per joint), with the
   equations of the authors' robot code (first-order relaxation, no velocity state; spec section 2).
@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from imgep.portable import exp
 
 CONTROLLERS = ("dmp", "rbf")
 
@@ -32,39 +34,48 @@ class DMP:
     beta_y: float = 25.0 / 4.0
     alpha_x: float = 1.0
     weight_scale: float = 200.0
-    _weight_basis: np.ndarray = field(init=False, repr=False, compare=False)
-    _goal_basis: np.ndarray = field(init=False, repr=False, compare=False)
+    _basis: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         a, b = dmp_response(self.n_steps, self.n_basis, self.alpha_y, self.beta_y, self.alpha_x)
-        object.__setattr__(self, "_weight_basis", a * self.weight_scale)
-        object.__setattr__(self, "_goal_basis", b)
+        # (T, N + 1): the weights' responses, then the end position's, in a joint's parameter order
+        object.__setattr__(self, "_basis", np.column_stack([a * self.weight_scale, b]))
 
     @property
     def n_params(self) -> int:
         return self.n_joints * (self.n_basis + 1)
 
     def trajectories(self, params: np.ndarray) -> np.ndarray:
-        """(N, 8J) parameters in [-1, 1] -> (N, T, J) joint commands, clipped to [-1, 1]."""
+        """(N, 8J) parameters in [-1, 1] -> (N, T, J) joint commands, clipped to [-1, 1] (a view of the joint-major
+        array of ``joint_trajectories``)."""
+        return self.time_major_trajectories(params).transpose(2, 0, 1)
+
+    def time_major_trajectories(self, params: np.ndarray) -> np.ndarray:
+        """(N, 8J) parameters in [-1, 1] -> (T, J, N) joint commands, clipped to [-1, 1]."""
         params = _check_params(params, self.n_params)
-        n = params.shape[0]
-        w = params[:, : self.n_joints * self.n_basis].reshape(n, self.n_joints, self.n_basis)
-        g = params[:, self.n_joints * self.n_basis :]
-        y = self._weight_basis @ w.transpose(0, 2, 1)  # (N, T, J)
-        y += self._goal_basis[:, None] * g[:, None, :]
-        return np.clip(y, -1.0, 1.0, out=y)
+        n, j = params.shape[0], self.n_joints
+        coeffs = np.empty((n, j, self.n_basis + 1))
+        coeffs[:, :, :-1] = params[:, : j * self.n_basis].reshape(n, j, self.n_basis)
+        coeffs[:, :, -1] = params[:, j * self.n_basis :]
+        return basis_sum(self._basis, coeffs)
 
 
 def dmp_centres_widths(n_basis: int = 7) -> tuple[np.ndarray, np.ndarray]:
-    """Basis centres c_n = exp(-linspace(0.8, 0, N)) and widths h_n = 8 N² / c_n^1.5, both (N,)."""
-    centres = np.exp(-np.linspace(0.8, 0.0, n_basis))
-    widths = 8.0 * n_basis**2 / centres**1.5
+    """Basis centres c_n = exp(-linspace(0.8, 0, N)) and widths h_n = 8 N² / c_n^1.5, both (N,).
+
+    Like every constant here, computed with ``imgep.portable`` and plain arithmetic (c^1.5 as c·√c), so that the
+    bases have the same bits on every CPU.
+    """
+    centres = exp(-np.linspace(0.8, 0.0, n_basis))
+    widths = 8.0 * n_basis * n_basis / (centres * np.sqrt(centres))
     return centres, widths
 
 
 def canonical_phase(n_steps: int, alpha_x: float = 1.0) -> np.ndarray:
-    """Canonical system by explicit Euler, x_t = (1 - alpha_x·dt)^t for t = 0..T-1, shape (T,)."""
-    return (1.0 - alpha_x / n_steps) ** np.arange(n_steps)
+    """Canonical system by explicit Euler, x_t = (1 - alpha_x·dt)^t for t = 0..T-1 (one product per step), (T,)."""
+    x = np.full(n_steps, 1.0 - alpha_x / n_steps)
+    x[0] = 1.0
+    return np.cumprod(x)
 
 
 def dmp_response(
@@ -79,14 +90,16 @@ def dmp_response(
     dt = 1.0 / n_steps
     x = canonical_phase(n_steps, alpha_x)
     centres, widths = dmp_centres_widths(n_basis)
-    psi = np.exp(-widths * (x[:, None] - centres) ** 2)  # (T, N)
-    forcing = x[:, None] * psi / psi.sum(axis=1, keepdims=True)  # (T, N): f_t per unit weight
-    rate = alpha_y * beta_y * dt**2
+    offset = x[:, None] - centres
+    psi = exp(-widths * (offset * offset))  # (T, N)
+    forcing = x[:, None] * psi / np.cumsum(psi, axis=1)[:, -1:]  # (T, N): f_t per unit weight
+    dt2 = dt * dt
+    rate = alpha_y * beta_y * dt2
     a = np.zeros((n_steps, n_basis))
     b = np.zeros(n_steps)
     ya, yb = np.zeros(n_basis), 0.0
     for t in range(n_steps):
-        ya = ya + dt**2 * forcing[t] - rate * ya
+        ya = ya + dt2 * forcing[t] - rate * ya
         yb = yb + rate * (1.0 - yb)
         a[t], b[t] = ya, yb
     return a, b
@@ -110,24 +123,62 @@ class RBF:
         return self.n_joints * self.n_basis
 
     def trajectories(self, params: np.ndarray) -> np.ndarray:
-        """(N, J·K) parameters in [-1, 1] -> (N, T, J) joint commands, clipped to [-1, 1]."""
+        """(N, J·K) parameters in [-1, 1] -> (N, T, J) joint commands, clipped to [-1, 1] (a view of the
+        time-major array of ``time_major_trajectories``)."""
+        return self.time_major_trajectories(params).transpose(2, 0, 1)
+
+    def time_major_trajectories(self, params: np.ndarray) -> np.ndarray:
+        """(N, J·K) parameters in [-1, 1] -> (T, J, N) joint commands, clipped to [-1, 1]."""
         params = _check_params(params, self.n_params)
-        theta = params.reshape(params.shape[0], self.n_joints, self.n_basis)
-        y = self._basis @ theta.transpose(0, 2, 1)  # (N, T, J)
-        return np.clip(y, -1.0, 1.0, out=y)
+        return basis_sum(self._basis, params.reshape(params.shape[0], self.n_joints, self.n_basis))
 
 
 def rbf_basis(n_steps: int = 50, n_basis: int = 7, sdev: float = 10.0) -> np.ndarray:
     """Gaussian bumps B_k(t), shape (T, K): impulses at w(k+1) + ⌊w/4⌋ (w = ⌊T/K⌋) on a zero array of length
-    ⌊1.25 T⌋, Gaussian-filtered (zero padding), divided by the global maximum, first T steps kept."""
-    from scipy.ndimage import gaussian_filter1d  # deferred: only the rbf controller needs scipy
+    ⌊1.25 T⌋, Gaussian-filtered (zero padding), divided by the global maximum, first T steps kept.
 
+    The filter of an impulse is the filter's kernel, so each bump is scipy's ``gaussian_filter1d`` kernel (radius
+    ⌊4σ + 0.5⌋, weights exp(−i²/2σ²) normalised to sum 1) placed at its centre, computed with ``imgep.portable``.
+    """
     width = n_steps // n_basis
-    impulses = np.zeros((n_basis, int(1.25 * n_steps)))
-    impulses[np.arange(n_basis), width * np.arange(1, n_basis + 1) + width // 4] = 1.0
-    bumps = gaussian_filter1d(impulses, sdev, axis=1, mode="constant")
+    length = int(1.25 * n_steps)
+    radius = int(4.0 * sdev + 0.5)
+    offsets = np.arange(-radius, radius + 1, dtype=np.float64)
+    kernel = exp(-0.5 / (sdev * sdev) * (offsets * offsets))
+    kernel /= np.cumsum(kernel)[-1]
+    bumps = np.zeros((n_basis, length))
+    for k, centre in enumerate(width * np.arange(1, n_basis + 1) + width // 4):
+        lo, hi = max(centre - radius, 0), min(centre + radius + 1, length)
+        bumps[k, lo:hi] = kernel[lo - centre + radius : hi - centre + radius]
     bumps /= bumps.max()
     return np.ascontiguousarray(bumps[:, :n_steps].T)
+
+
+BLOCK = 128  # episodes per block: a block's (T, J, B) arrays stay in the cache, and no call is too small
+
+
+def basis_sum(basis: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
+    """clip(Σ_k basis[t, k]·coeffs[n, j, k], -1, 1): (T, K) basis, (N, J, K) coefficients -> (T, J, N).
+
+    The products are added over k in order, one elementwise addition at a time, never through BLAS, whose kernels
+    (FMA or not, AVX-512 or not) round differently on each CPU: every machine gets the same bits.
+    """
+    n, j, k = coeffs.shape
+    steps = basis.shape[0]
+    out = np.empty((steps, j, n))
+    columns = basis.T[:, :, None, None]  # (K, T, 1, 1)
+    total = out if n <= BLOCK else np.empty((steps, j, BLOCK))
+    term = np.empty(total.shape)
+    for start in range(0, n, BLOCK):
+        c = np.ascontiguousarray(coeffs[start : start + BLOCK].transpose(2, 1, 0))  # (K, J, B)
+        block, part = total[..., : c.shape[-1]], term[..., : c.shape[-1]]
+        np.multiply(columns[0], c[0], out=block)
+        for col in range(1, k):
+            np.multiply(columns[col], c[col], out=part)
+            block += part
+        if total is not out:
+            out[..., start : start + BLOCK] = block
+    return np.clip(out, -1.0, 1.0, out=out)
 
 
 Controller = DMP | RBF

@@ -1,4 +1,8 @@
-"""What a run records about where it came from: package versions, git commit, machine, thread settings."""
+"""What a run records about where it came from: package versions, git commit, machine, numerics platform, threads.
+
+Importing this module does not import torch (so that torch's numerics can still be pinned); :func:`environment`
+does.
+"""
 
 from __future__ import annotations
 
@@ -9,12 +13,14 @@ from importlib import metadata
 from pathlib import Path
 
 import numpy as np
-import torch
 
-PACKAGES = ("imgep", "numpy", "scipy", "torch", "tqdm", "matplotlib")
+from imgep.numerics import numerics_platform
+
+PACKAGES = ("imgep", "numpy", "scipy", "torch", "tqdm", "matplotlib", "threadpoolctl")
 
 
 def package_versions() -> dict[str, str]:
+    """Versions of Python and of the packages a result depends on ("not installed" for a missing one)."""
     versions = {"python": sys.version.split()[0]}
     for name in PACKAGES:
         try:
@@ -45,6 +51,9 @@ def git_commit(path: Path | None = None) -> dict[str, str | bool]:
 
 
 def environment() -> dict:
+    """Provenance of a result computed by this process now; ``numerics`` (with torch's fields) names its kernels."""
+    import torch
+
     return {
         "versions": package_versions(),
         "git": git_commit(),
@@ -52,4 +61,5 @@ def environment() -> dict:
         "machine": platform.machine(),
         "torch_threads": torch.get_num_threads(),
         "numpy_float": str(np.dtype(np.float64)),
+        "numerics": numerics_platform(torch=True),
     }

@@ -266,6 +266,7 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
         "Written by `make figures`; every number below was measured in this build. Each claim is decided in each "
         "campaign of the build: " + ", ".join(f"`{c}`" for c, _ in columns) + ".",
         "",
+        *[line for results in loaded for line in _numerics_warning(results)],
         "## Claims",
         "",
         _claims_table(claims["claims"], columns, out),
@@ -358,6 +359,24 @@ def _header(results: dict, results_path: Path) -> str:
     manifest = results["manifest_sha256"][:12]
     return (f"{runs} runs, verified and listed by code at commit `{commit}`; each run's record names the commit "
             f"that produced it (results `{results_path}`, manifest sha256 `{manifest}`).")  # fmt: skip
+
+
+def _numerics_warning(results: dict) -> list[str]:
+    """One line (and a blank) when the campaign's runs were computed on several numerics platforms, or when some
+    do not say on which; nothing when they all name one."""
+    numerics = results.get("campaign_numerics") or {}
+    platforms = numerics.get("platforms", {})
+    runs = {key: f"{len(p['runs'])} run{'s' if len(p['runs']) > 1 else ''}" for key, p in platforms.items()}
+    named = ", ".join(f"`{key}` ({n})" for key, n in runs.items())
+    if numerics.get("uniform") is False:
+        line = (f"**Warning:** campaign `{results['campaign']}` mixes {len(runs)} numerics platforms, whose floats may "
+                f"differ for one seed: {named} (see `numerics` in its manifest).")  # fmt: skip
+    elif numerics.get("uniform") is None and "unrecorded" in runs:
+        line = (f"Note: campaign `{results['campaign']}` has {runs['unrecorded']} without a recorded numerics "
+                "platform (made before the package recorded it).")  # fmt: skip
+    else:
+        return []
+    return [line, ""]
 
 
 def _spread_table(results: dict) -> str:

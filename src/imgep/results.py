@@ -16,6 +16,7 @@ from imgep.errors import ImgepError
 from imgep.fileio import file_sha256, read_document, write_json
 from imgep.formats.manifest import load_manifest
 from imgep.formats.run import RunFormatError, load_run
+from imgep.numerics import platforms_of
 
 RESULTS_FORMAT = 1
 
@@ -25,12 +26,16 @@ class ResultsError(ImgepError):
 
 
 def aggregate(manifest_path: Path) -> dict:
-    """Coverage curves per controller and algorithm, from every run the manifest lists (each one verified)."""
+    """Coverage curves per controller and algorithm, from every run the manifest lists (each one verified).
+
+    ``campaign_numerics`` says whether the runs share one numerics platform (``imgep.numerics.platforms_of``).
+    """
     manifest_path = Path(manifest_path)
     manifest = load_manifest(manifest_path)
     root = manifest_path.parent
     groups: dict[str, dict[str, dict]] = {}
     episodes = grid = None
+    numerics = []
     for run in manifest["runs"]:
         folder = root / run["path"]
         try:
@@ -39,6 +44,7 @@ def aggregate(manifest_path: Path) -> dict:
             raise ResultsError(f"{manifest_path}: run {run['path']} is unusable ({exc}); re-run the campaign") from None
         if record["history_sha256"] != run["history_sha256"]:
             raise ResultsError(f"{manifest_path}: run {run['path']} changed since the campaign listed it; re-run it")
+        numerics.append((run["path"], (record.get("provenance") or {}).get("numerics")))
         cov = record["coverage"]
         if episodes is None:
             episodes, grid = cov["episodes"], cov["grid"]
@@ -64,6 +70,8 @@ def aggregate(manifest_path: Path) -> dict:
         "algorithms": [a for a in manifest["algorithms"] if any(a in g for g in groups.values())],
         "groups": groups,
         "campaign_provenance": manifest.get("provenance", {}),
+        # a manifest from before the package recorded it: the same, from the records
+        "campaign_numerics": manifest.get("numerics") or platforms_of(numerics),
     }
 
 

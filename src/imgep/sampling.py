@@ -11,6 +11,8 @@ from typing import Protocol
 
 import numpy as np
 
+from imgep.metapolicy import squared_distances
+
 
 class GoalSampler(Protocol):
     dim: int
@@ -114,13 +116,14 @@ class ModuleChooser:
         n = self._count[module]
         goals, outcomes = self._goals[module], self._reached[module]
         if n > 0:
-            diff = goals[:n] - goal
-            nearest = np.argmin(np.einsum("ij,ij->i", diff, diff))
+            nearest = np.argmin(squared_distances(goals[:n].T, goal))
             sample = self._competence(goal, reached) - self._competence(goal, outcomes[nearest])
             self.progress[module] += (sample - self.progress[module]) / self.window
         goals[n], outcomes[n] = goal, reached
         self._count[module] = n + 1
 
     def _competence(self, goal: np.ndarray, reached: np.ndarray) -> float:
-        diff = goal - reached
-        return -min(math.sqrt(diff @ diff), self.competence_max)
+        distance2 = 0.0  # summed in dimension order, as squared_distances does (no BLAS, no compensated sum())
+        for g, r in zip(goal.tolist(), reached.tolist(), strict=True):
+            distance2 += (g - r) * (g - r)
+        return -min(math.sqrt(distance2), self.competence_max)

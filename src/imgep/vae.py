@@ -41,6 +41,7 @@ from torch import nn
 
 from imgep.diagnostics import reconstruction_quality
 from imgep.formats.dataset import fingerprint_images
+from imgep.numerics import numerics_platform
 
 __all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "ConvVAE", "TrainedVAE", "VAEConfig",
            "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
@@ -513,7 +514,8 @@ def train_vae(
     seed: int,
     progress: Callable[[dict], None] | None = None,
 ) -> TrainedVAE:
-    """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights.
+    """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights
+    on one numerics platform (``training["numerics"]`` names it: see ``imgep.numerics``, which can pin torch's).
 
     ``progress`` receives one dict per epoch: epoch (1-based), epochs, loss, reconstruction (BCE per image), kl
     (per image, nats), kl_weight and capacity (the KL term's, at the epoch's last step), seconds (wall time).
@@ -532,6 +534,7 @@ def train_vae(
         if config.output_bias_init:
             _init_output_bias(net, images)
         history = _fit(net, torch.from_numpy(images), config, generator, progress)
+        numerics = numerics_platform(torch=True, onednn_probe=True)  # inside: with the training's thread count
     model = TrainedVAE(net, config, {})
     kl = model.kl_per_latent(images)
     quality = reconstruction_quality(model, images[:: max(1, len(images) // _QUALITY_IMAGES)][:_QUALITY_IMAGES])
@@ -552,6 +555,7 @@ def train_vae(
         "kl_per_latent": [float(v) for v in kl],
         "reconstruction_quality": quality,
         "wall_seconds": time.perf_counter() - started,
+        "numerics": numerics,
     }
     return model
 

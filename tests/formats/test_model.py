@@ -7,7 +7,15 @@ import numpy as np
 import pytest
 
 from imgep.errors import ImgepError
-from imgep.formats.model import FORMAT_NAME, FORMAT_VERSION, ModelFormatError, load_vae, save_vae
+from imgep.formats.model import (
+    FORMAT_NAME,
+    FORMAT_VERSION,
+    ModelFormatError,
+    import_state_dict,
+    load_vae,
+    save_vae,
+    training_numerics,
+)
 from imgep.vae import weights_fingerprint
 
 
@@ -44,6 +52,28 @@ def test_save_load_round_trip(vae, saved, data):
     assert (meta["format"], meta["version"]) == (FORMAT_NAME, FORMAT_VERSION)
     assert meta["weights_sha256"] == weights_fingerprint(weights) == vae.fingerprint
     assert meta["architecture"] == vae.describe()["architecture"] and meta["training"] == loaded.training
+
+
+def test_the_numerics_platform_round_trips_and_an_old_file_without_it_still_loads(vae, saved, tmp_path, data):
+    numerics = training_numerics(load_vae(saved))
+    assert numerics == json.loads(json.dumps(vae.training["numerics"])) and numerics["key"]
+    assert numerics["torch"]["intra_op_threads"] == vae.training["threads"]
+    old = tmp_path / "old.npz"
+    rewrite(saved, old, lambda meta: meta["training"].pop("numerics"))
+    loaded = load_vae(old)
+    assert training_numerics(loaded) is None and loaded.fingerprint == vae.fingerprint
+    np.testing.assert_array_equal(loaded.encode(data["images"][:8]), vae.encode(data["images"][:8]))
+
+
+def test_imported_weights_record_the_platform_that_measured_them(vae, tmp_path, data):
+    import torch
+
+    source = tmp_path / "published.pth"
+    torch.save(vae.network.state_dict(), source)
+    model = import_state_dict(source, data["images"][:16], kind="vae")
+    numerics = training_numerics(model)
+    assert model.training["imported"] and numerics["torch"]["cpu_capability"]
+    assert json.loads(json.dumps(numerics, allow_nan=False)) == numerics
 
 
 def assert_refused(path, *fragments) -> None:

@@ -20,7 +20,8 @@ import numpy as np
 
 from imgep.envs.base import Environment, Field, GoalModule, Outcome
 from imgep.errors import check_settings
-from imgep.primitives import CONTROLLERS, Controller, make_controller
+from imgep.portable import sincos, sincos_into
+from imgep.primitives import BLOCK, CONTROLLERS, Controller, make_controller
 
 WALK_CHUNK = 1024  # episodes of randomness drawn at once
 
@@ -147,14 +148,16 @@ class Arm2Balls(Environment):
             raise ValueError(f"distractor paths must have shape {(n, self.n_steps, 2)}, got {distractor.shape}")
         rest = self.ball_start if ball_start is None else ball_start  # (2,) or (N, 2)
         start = rest if ball_start is None else rest[:, None, :]
-        hand = hand_positions(q, self.link_lengths)  # (N, T, 2)
-        offset = hand - start
-        touching = np.einsum("ntk,ntk->nt", offset, offset) < self.config.object_size**2
+        size = self.config.object_size
+        if trajectories:
+            hand = hand_positions(q, self.link_lengths)  # (N, T, 2)
+            final, touching = hand[:, -1].copy(), _within(hand, start, size)
+        else:
+            final, touching = self._final_and_touching(q, start, size)
         grasped = touching.any(axis=1)
         grasp_step = np.where(grasped, touching.argmax(axis=1), -1)
-        ball = np.where(grasped[:, None], hand[:, -1], rest)
-        arrays = {"ball": ball, "distractor": distractor[:, -1].copy(), "hand": hand[:, -1].copy(),
-                  "grasp_step": grasp_step}  # fmt: skip
+        ball = np.where(grasped[:, None], final, rest)
+        arrays = {"ball": ball, "distractor": distractor[:, -1].copy(), "hand": final, "grasp_step": grasp_step}
         if ball_start is not None:
             arrays["ball_start"] = ball_start.copy()
         if trajectories:
@@ -162,6 +165,20 @@ class Arm2Balls(Environment):
             arrays.update(path_q=q, path_hand=hand, path_ball=np.where(held[:, :, None], hand, start),
                           path_distractor=distractor)  # fmt: skip
         return Outcome(arrays)
+
+    def _final_and_touching(self, q: np.ndarray, start: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+        """The final hand (N, 2) and where it touches the ball, (N, T) bool, with the exact kinematics evaluated
+        only at the last step and at the steps a float32 estimate puts within ``size + SCREEN_MARGIN`` of the
+        ball: the result is the exact kinematics' at every step (the estimate errs by < 1e-4, see
+        ``_near_ball``), at a fraction of the cost."""
+        near = _near_ball(q, self.link_lengths, start, size + SCREEN_MARGIN)
+        near[:, -1] = True
+        rows, steps = np.nonzero(near)  # row-major: each episode's last step is its last entry
+        hand = hand_positions(q[rows, steps][:, None, :], self.link_lengths)  # (M, 1, 2)
+        centre = start if start.ndim == 1 else start[rows]
+        touching = np.zeros(near.shape, dtype=bool)
+        touching[rows, steps] = _within(hand, centre, size)[:, 0]
+        return hand[steps == q.shape[1] - 1, 0], touching
 
     def observe(self, outcome: Outcome) -> np.ndarray:
         """The agent's 64×64 RGB observations of the final states, (N, 64, 64, 3) uint8 (arm not drawn)."""
@@ -213,20 +230,67 @@ class Arm2Balls(Environment):
         return paths.transpose(1, 0, 2)
 
 
+SCREEN_MARGIN = 1e-3  # float32 kinematics err by < 2e-5 here (7 angles < 7π, links summing to 1): 50× that
+
+
+def _within(hand: np.ndarray, start: np.ndarray, size: float) -> np.ndarray:
+    """Whether (..., 2) hand positions are strictly closer than ``size`` to ``start`` (broadcast), (...) bool."""
+    offset = hand - start
+    offset *= offset
+    return offset[..., 0] + offset[..., 1] < size * size
+
+
+def _near_ball(q: np.ndarray, link_lengths: np.ndarray, start: np.ndarray, radius: float) -> np.ndarray:
+    """(N, T) bool: a float32 estimate of the hand lies within ``radius`` of the ball's start.
+
+    Only a screen: numpy's float32 kernels differ from CPU to CPU by an ulp or so (about 1e-5 in the hand
+    here), and the answer never decides an outcome, which the exact kinematics at the screened steps do.
+    """
+    joints = q.transpose(1, 2, 0)  # (T, J, N)
+    lengths = np.asarray(link_lengths, dtype=np.float32)[None, :, None]
+    near = np.empty((q.shape[0], q.shape[1]), dtype=bool)
+    for first in range(0, q.shape[0], BLOCK):
+        phi = np.cumsum(joints[..., first : first + BLOCK], axis=1, dtype=np.float32)
+        phi *= np.float32(np.pi)
+        x = (np.cos(phi) * lengths).sum(axis=1)  # (T, B)
+        y = (np.sin(phi) * lengths).sum(axis=1)
+        centre = start.reshape(-1, 2)[first : first + BLOCK] if start.ndim > 1 else start
+        x -= centre[..., 0].astype(np.float32)
+        y -= centre[..., 1].astype(np.float32)
+        near[first : first + BLOCK] = (x * x + y * y < np.float32(radius * radius)).T
+    return near
+
+
 def hand_positions(q: np.ndarray, link_lengths: np.ndarray) -> np.ndarray:
     """Forward kinematics: (N, T, J) joint commands -> (N, T, 2) hand positions.
 
-    The cumulative joint sum is a product with a triangular matrix. Cosines and sines come from torch: its
-    vectorised float64 kernels run several times faster than numpy's here, on small and large batches alike.
+    The angles and the hand are sums in joint order, one elementwise addition at a time, and the sines and cosines
+    are ``imgep.portable``'s, so the bits are the same on every CPU. The work runs time-major (T, J, B) on blocks
+    of episodes that stay in the cache; ``q`` from a controller's ``trajectories`` is already laid out so.
     """
-    import torch  # deferred: importing torch takes about a second, and only rollouts need it
-
-    phi = torch.from_numpy(q @ _cumulative_angles(q.shape[-1]))
-    cos, sin = torch.cos(phi).numpy(), torch.sin(phi).numpy()
-    hand = np.empty(q.shape[:-1] + (2,))
-    np.matmul(cos, link_lengths, out=hand[..., 0])
-    np.matmul(sin, link_lengths, out=hand[..., 1])
+    joints = q.transpose(1, 2, 0)  # (T, J, N)
+    steps, n_joints, n = joints.shape
+    hand = np.empty((n, steps, 2))
+    for start in range(0, n, BLOCK):
+        block = joints[..., start : start + BLOCK]
+        phi = np.empty(block.shape)
+        phi[:, 0] = block[:, 0]
+        for j in range(1, n_joints):
+            np.add(phi[:, j - 1], block[:, j], out=phi[:, j])
+        phi *= np.pi
+        trig = np.empty((2, *block.shape))  # l·sin, l·cos
+        sincos_into(phi.reshape(-1), trig.reshape(2, -1), _lengths(tuple(link_lengths), block.shape))
+        total = trig[:, :, 0].copy()
+        for j in range(1, n_joints):
+            total += trig[:, :, j]
+        hand[start : start + BLOCK] = total[::-1].transpose(2, 1, 0)  # x = Σ l·cos, y = Σ l·sin
     return hand
+
+
+@lru_cache(maxsize=16)
+def _lengths(link_lengths: tuple[float, ...], shape: tuple[int, int, int]) -> np.ndarray:
+    """Each link's length at every element of a (T, J, B) block, flattened."""
+    return np.broadcast_to(np.asarray(link_lengths)[None, :, None], shape).ravel()
 
 
 def arm_points(q: np.ndarray, link_lengths: np.ndarray) -> np.ndarray:
@@ -235,12 +299,6 @@ def arm_points(q: np.ndarray, link_lengths: np.ndarray) -> np.ndarray:
     lengths = np.asarray(link_lengths, dtype=np.float64)
     if q.shape != lengths.shape or not np.isfinite(q).all():
         raise ValueError(f"q: expected {lengths.shape} finite joint commands, got shape {q.shape}")
-    phi = q @ _cumulative_angles(len(q))
-    steps = lengths[:, None] * np.stack([np.cos(phi), np.sin(phi)], axis=1)
+    sin, cos = sincos(np.cumsum(q) * np.pi)
+    steps = lengths[:, None] * np.stack([cos, sin], axis=1)
     return np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)], axis=0)
-
-
-@lru_cache(maxsize=8)
-def _cumulative_angles(n_joints: int) -> np.ndarray:
-    """(J, J) matrix M with (q @ M)_i = π·Σ_{j≤i} q_j."""
-    return np.pi * np.triu(np.ones((n_joints, n_joints)))

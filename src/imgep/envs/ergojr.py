@@ -26,6 +26,7 @@ import numpy as np
 
 from imgep.envs.base import Environment, Field, GoalModule, Outcome
 from imgep.errors import check_settings
+from imgep.portable import atan2
 from imgep.primitives import DMP
 from imgep.robot.arena import Arena, ArenaConfig, initial_state
 from imgep.robot.camera import CameraConfig, render_frame
@@ -267,5 +268,5 @@ def settle_needed(before: Sighting, after: Sighting, angle: float) -> bool:
         return True
     if not before.detected:
         return False
-    change = wrapped_angle_change(np.arctan2(*before.xy[::-1]), np.arctan2(*after.xy[::-1]))
+    change = wrapped_angle_change(atan2(*before.xy[::-1]), atan2(*after.xy[::-1]))
     return abs(float(change)) > angle

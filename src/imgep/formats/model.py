@@ -4,6 +4,11 @@ Entries: ``meta``, a JSON string (format name and version, architecture, trainin
 weights' sha256), and one float32 array ``w/<state-dict key>`` per weight. No pickles are written or read. Loading
 rebuilds the recorded architecture, checks every weight's shape, dtype and finiteness against it and the weights'
 checksum against the recorded one, and refuses a truncated, corrupt or foreign file with a ModelFormatError.
+
+``training["numerics"]`` (``imgep.numerics.numerics_platform``, with torch's fields and oneDNN's ISA) names the
+kernels the weights were trained with; for imported weights, those that measured their KL and reconstruction
+quality here (where they were trained is unknown). Files written before it was recorded have none, and load as
+before: :func:`training_numerics` gives None for them.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import torch
 
 from imgep.errors import ImgepError
 from imgep.fileio import atomic_write
+from imgep.numerics import numerics_platform
 from imgep.vae import Architecture, TrainedVAE, VAEConfig, build_network, meta_network, weights_fingerprint
 
 FORMAT_NAME = "imgep-vae"
@@ -68,6 +74,12 @@ def load_vae(path: str | os.PathLike) -> TrainedVAE:
         return _model_from(meta, arrays)
     except ModelFormatError as exc:
         raise ModelFormatError(f"{path}: {exc}") from None
+
+
+def training_numerics(model: TrainedVAE) -> dict | None:
+    """The numerics platform the model was trained on (measured on, when imported); None when not recorded."""
+    numerics = model.training.get("numerics")
+    return numerics if isinstance(numerics, dict) else None
 
 
 def _read_entries(path: Path) -> tuple[dict, dict[str, np.ndarray]]:
@@ -194,6 +206,7 @@ def import_state_dict(source: Path, images: np.ndarray, *, kind: str, latents: i
         "images_sha256": fingerprint_images(images),
         "kl_per_latent": [float(v) for v in model.kl_per_latent(images)],
         "reconstruction_quality": reconstruction_quality(model, images[:1000]),
+        "numerics": numerics_platform(torch=True, onednn_probe=True),
     }
     return model
 

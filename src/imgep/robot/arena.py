@@ -7,18 +7,27 @@ Model (robot spec §2.4):
 
 - the ball is a dynamic circle held in its trough by hard groove limits (a ``SlideJoint`` to the centre) and a
   weak radial spring with a flat bottom (the trough's slope, applied as a force every step);
-- rolling resistance is viscous (``Space.damping``) plus a small Coulomb term; a slow ball on the trough's flat
-  bottom is stopped exactly (velocity and spin set to 0);
+- rolling resistance is viscous (a force and a torque that keep exp(−rolling_damping·dt) of the velocity and
+  spin per step) plus a small Coulomb term; a slow ball on the trough's flat bottom is stopped exactly (velocity
+  and spin set to 0);
 - each link with a part whose lower surface is below the ball's top is one kinematic ``Segment`` over that part;
-  its body follows the link's first joint with the velocity that carries it to the next pose, so the solver
-  transfers momentum. A ``pre_solve`` callback replaces pymunk's 2D overlap by the 3D sphere–cylinder one
-  (``contact_gap``) and drops the pair where they do not touch in 3D. Links with no low part wait far out of
-  reach; arm shapes collide with the ball only (never with the walls or each other).
+  at every step its body is posed at the link's first joint at the step's end row, with the velocity and spin
+  that carried it there, so the solver transfers momentum. A ``pre_solve`` callback replaces pymunk's 2D overlap
+  by the 3D sphere–cylinder one (``contact_gap``) and drops the pair where they do not touch in 3D. Links with
+  no low part wait far out of reach; arm shapes collide with the ball only (never with the walls or each other).
 
 Episodes resume exactly: ``Arena.run`` builds a fresh space from the (5,) state [x, y, vx, vy, spin] whenever it
 needs physics, so an episode depends on its input state and path only. Work that cannot change the ball is
 skipped: while the ball is at rest, rows of the path where no link part is low and close enough to touch it are
 not simulated, and an episode with no such rows at all returns without building a space.
+
+The same bits on every CPU: pymunk (Chipmunk) is compiled once for x86-64 and computes with +, −, ×, / and sqrt,
+but it takes sines and cosines of body angles and powers of the damping from the C library, whose results differ
+between CPUs with and without FMA. So no body here ever turns (the links' segments are rotated by their own
+coordinates and their bodies keep angle 0; the ball is a circle centred on its body, which its turning cannot
+move), the viscous damping is applied as a force (pymunk's own is 1, whose power is exactly 1), and every angle
+and trigonometric value of ours comes from ``imgep.portable``. Chipmunk's remaining powers are two constants per
+space (``collision_bias``, the groove's ``error_bias``), checked in the suite on a C library without FMA.
 """
 
 from __future__ import annotations
@@ -30,12 +39,14 @@ import numpy as np
 import pymunk
 
 from imgep.errors import check_settings
+from imgep.portable import atan2, exp, sincos
 from imgep.robot.kinematics import forward_kinematics
 
 LINKS = ((1, 2), (2, 3), (3, 4), (4, 5))  # rows of forward_kinematics: m3→m4, m4→m5, m5→m6, m6→tip (the head)
 BALL_TYPE, ARM_TYPE, WALL_TYPE = 1, 2, 3  # pymunk collision types
 _BALL_BIT, _ARM_BIT, _WALL_BIT = 0b001, 0b010, 0b100  # shape filter categories
 _PARK_MM = 1.0e6  # links with no part low enough wait this far out
+_SCREEN_MM = 0.1  # float32 kinematics err by < 1e-4 mm: rows above the contact height by more need no exact ones
 
 
 @dataclass(frozen=True)
@@ -112,8 +123,13 @@ class ArenaResult:
 
 def initial_state(config: ArenaConfig, rng: np.random.Generator) -> np.ndarray:
     """A ball at rest on the trough's centre line at a uniformly random angle, (5,)."""
-    angle = rng.uniform(-np.pi, np.pi)
-    return np.array([config.track_radius * np.cos(angle), config.track_radius * np.sin(angle), 0.0, 0.0, 0.0])
+    return _on_track(rng.uniform(-np.pi, np.pi), config)
+
+
+def _on_track(angle: float, config: ArenaConfig) -> np.ndarray:
+    """A ball at rest on the trough's centre line at ``angle`` (radians), (5,)."""
+    sin, cos = sincos(np.array(angle))
+    return np.array([config.track_radius * float(cos), config.track_radius * float(sin), 0.0, 0.0, 0.0])
 
 
 def off_track(state: np.ndarray, config: ArenaConfig) -> bool:
@@ -121,7 +137,7 @@ def off_track(state: np.ndarray, config: ArenaConfig) -> bool:
     (more than jam_tolerance outside the groove limits, which only an arm forcing it can do)."""
     if not np.isfinite(state).all():
         return True
-    radius = math.hypot(state[0], state[1])
+    radius = math.sqrt(state[0] * state[0] + state[1] * state[1])
     outside = abs(radius - config.track_radius) - config.track_play
     return radius > config.reseed_distance or outside > config.jam_tolerance
 
@@ -152,10 +168,14 @@ class ArmGeometry:
         """(R, 4) distance in mm from the (2,) point to each link's low part (axis to point); inf where none."""
         a = self.start + self.low[..., None] * self.step
         ab = (self.high - self.low)[..., None] * self.step
-        length2 = np.einsum("...k,...k->...", ab, ab)
-        along = np.einsum("...k,...k->...", centre - a, ab) / np.maximum(length2, 1e-12)
+        along = _dot2(centre - a, ab) / np.maximum(_dot2(ab, ab), 1e-12)
         gap = a + np.clip(along, 0.0, 1.0)[..., None] * ab - centre
-        return np.where(self.active, np.sqrt(np.einsum("...k,...k->...", gap, gap)), np.inf)
+        return np.where(self.active, np.sqrt(_dot2(gap, gap)), np.inf)
+
+
+def _dot2(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """u·v over a last axis of 2, as two products and one sum (no einsum or BLAS, whose order varies)."""
+    return u[..., 0] * v[..., 0] + u[..., 1] * v[..., 1]
 
 
 def arm_points_mm(path_deg: np.ndarray) -> np.ndarray:
@@ -216,7 +236,8 @@ class Arena:
         episode = _Episode(cfg, ball, path, record_track)
         episode.play(settle_seconds)
         final = episode.ball_state()
-        moved = math.hypot(final[0] - ball[0], final[1] - ball[1]) > cfg.moved_threshold
+        dx, dy = final[0] - ball[0], final[1] - ball[1]
+        moved = math.sqrt(dx * dx + dy * dy) > cfg.moved_threshold
         if off_track(final, cfg):
             final, reseeded = reseed(final, cfg, rng), True
         return ArenaResult(
@@ -236,8 +257,7 @@ def reseed(state: np.ndarray, config: ArenaConfig, rng: np.random.Generator | No
     if rng is not None:
         return initial_state(config, rng)
     x, y = state[:2] if np.isfinite(state[:2]).all() else (1.0, 0.0)
-    angle = math.atan2(y, x)
-    return np.array([config.track_radius * math.cos(angle), config.track_radius * math.sin(angle), 0.0, 0.0, 0.0])
+    return _on_track(float(atan2(np.array(y), np.array(x))), config)
 
 
 class _Episode:
@@ -298,10 +318,15 @@ class _Episode:
     def play(self, settle_seconds: float) -> None:
         """Run the path, then settle, skipping whatever cannot change the ball."""
         cfg, last = self.cfg, len(self.path) - 1
-        self._points = arm_points_mm(self.path)
-        is_low = self._points[:, 1:, 2] < cfg.contact_height + max(cfg.link_radii)
-        self._low_rows = np.flatnonzero(is_low.any(axis=1))
-        self._low_geometry = arm_geometry(self._points[self._low_rows], cfg) if len(self._low_rows) else None
+        # the exact kinematics only where a float32 estimate puts a link near the contact height (or lower)
+        threshold = cfg.contact_height + max(cfg.link_radii)
+        rough = forward_kinematics(self.path, screen=True)[:, 1:, 2] * 1000.0
+        self._low_rows, self._low_geometry = np.flatnonzero((rough < threshold + _SCREEN_MM).any(axis=1)), None
+        if len(self._low_rows):
+            points = arm_points_mm(self.path[self._low_rows])
+            is_low = (points[:, 1:, 2] < threshold).any(axis=1)
+            self._low_rows = self._low_rows[is_low]
+            self._low_geometry = arm_geometry(points[is_low], cfg) if is_low.any() else None
         row = 0
         while row < last:
             if self._at_rest():  # the ball cannot move before a link comes within reach: jump there
@@ -311,7 +336,6 @@ class _Episode:
                 start = max(int(nearby[0]) - 1, row)
                 if start > row:
                     self._sample_still(row, start)
-                    self._repose()
                     row = start
             row = self._simulate(row, min(row + cfg.steps_per_period, last))
         self._sample_still(row, last)
@@ -357,62 +381,53 @@ class _Episode:
             if self._samples is not None and self.settle_steps % self.cfg.steps_per_period == 0:
                 self._settle_samples.append(tuple(self.ball.position))
 
-    def _motion(self, first: int, last: int) -> tuple[list[list[bool]], list[list[list[float]]]]:
+    def _motion(self, first: int, last: int) -> tuple[list[list[bool]], list[list[float]]]:
         """The links' motion over the steps from row ``first`` to ``last`` (one still step when they are equal).
 
-        Per step and link: whether it is active at the step's end row, and the 15 numbers ``_drive`` reads: the
-        body's [x, y, angle] at the start row and [vx, vy, angular velocity] to the end row; the low part at the
-        end row as a range along the body's x axis, whether the integrated angle stays true, and the low part's
-        3D end points (for the contact test). The body sits at the link's first joint, so pymunk's integration of
-        the kinematic body carries it from row to row.
+        Per step and link: whether it is active at the step's end row, and the numbers ``_drive`` reads: the body's
+        [x, y] at the end row (the link's first joint), [vx, vy, spin] from the start row to the end row, the low
+        part at the end row as a segment [x0, y0, x1, y1] relative to the body, along the link's own direction (so
+        the body never turns), then the low part's 3D end points (for the contact test).
         """
-        geometry = arm_geometry(self._points[first : last + 1], self.cfg)
-        length = np.hypot(geometry.step[..., 0], geometry.step[..., 1])
-        angle = np.arctan2(geometry.step[..., 1], geometry.step[..., 0])
-        ends = np.stack([geometry.low, geometry.high], axis=-1) * length[..., None]
-        low_part = geometry.low_part().reshape(*angle.shape, 6)
-        pose = np.concatenate([geometry.start, angle[..., None]], axis=-1)
+        geometry = arm_geometry(arm_points_mm(self.path[first : last + 1]), self.cfg)
+        step = geometry.step
+        ends = np.stack([geometry.low, geometry.high], axis=-1)[..., None] * step[..., None, :]  # (R, 4, 2, 2)
+        ends = ends.reshape(*geometry.low.shape, 4)
+        low_part = geometry.low_part().reshape(*geometry.low.shape, 6)
         if first == last:
-            still, true_turn = np.zeros(angle.shape + (3,)), np.ones(angle.shape + (1,))
-            motion = np.concatenate([pose, still, ends, true_turn, low_part], axis=-1)
+            still = np.zeros(geometry.low.shape + (3,))
+            motion = np.concatenate([geometry.start, still, ends, low_part], axis=-1)
             return geometry.active.tolist(), motion.tolist()
+        angle = atan2(step[..., 1], step[..., 0])
         velocity = (geometry.start[1:] - geometry.start[:-1]) / self.cfg.dt
         turn = np.remainder(angle[1:] - angle[:-1] + np.pi, 2.0 * np.pi) - np.pi
-        # a link seen end-on has no direction in the plane: it does not spin through that, and is re-posed later
-        true_turn = np.minimum(length[1:], length[:-1]) > 1.0
-        spin = np.where(true_turn, turn / self.cfg.dt, 0.0)
-        motion = np.concatenate(
-            [pose[:-1], velocity, spin[..., None], ends[1:], true_turn[..., None], low_part[1:]], axis=-1
-        )
+        # a link seen end-on has no direction in the plane: it does not spin through that
+        length2 = _dot2(step, step)
+        spin = np.where(np.minimum(length2[1:], length2[:-1]) > 1.0, turn / self.cfg.dt, 0.0)
+        motion = np.concatenate([geometry.start[1:], velocity, spin[..., None], ends[1:], low_part[1:]], axis=-1)
         return geometry.active[1:].tolist(), motion.tolist()
 
-    def _repose(self) -> None:
-        """After a jump along the path the tracked links' integrated poses are stale: set them at the next step."""
-        if self.space is not None:
-            self._posed = [None if posed is None else False for posed in self._posed]
-
     def _drive(self, active: list[bool], motion: list[list[float]]) -> None:
-        """Give each active link its velocities and low part for this step (and its pose when it was parked or its
-        integrated pose went stale); park the others out of reach."""
+        """Pose each active link at this step's end row, with the velocity and spin that carried it there (which the
+        solver reads), and give it its low part; park the others out of reach."""
         for index, (body, segment) in enumerate(self._links):
             if active[index]:
-                x, y, angle, vx, vy, spin, start, end, true_turn = motion[index][:9]
-                if self._posed[index] is not True:
-                    body.position, body.angle = (x, y), angle
-                body.velocity, body.angular_velocity = (vx, vy), spin
-                segment.unsafe_set_endpoints((start, 0.0), (end, 0.0))
-                self._posed[index] = bool(true_turn)
+                x, y, vx, vy, spin, x0, y0, x1, y1 = motion[index][:9]
+                body.position, body.velocity, body.angular_velocity = (x, y), (vx, vy), spin
+                segment.unsafe_set_endpoints((x0, y0), (x1, y1))
+                self._parked[index] = False
                 self._low_parts[index] = motion[index][9:]
-            elif self._posed[index] is not None:
+            elif not self._parked[index]:
                 body.position, body.velocity, body.angular_velocity = (_PARK_MM * (index + 2), _PARK_MM), (0, 0), 0
-                self._posed[index] = None
+                self._parked[index] = True
 
     def _stop_if_slow(self, x: float, y: float, vx: float, vy: float) -> bool:
         """The stop rule on the ball at (x, y) with velocity (vx, vy): a ball slower than stop_speed where the slope
         cannot overcome the rolling friction (the flat bottom, a little beyond) is stopped, and a spin slower than
         stop_spin too. Returns whether it was."""
         cfg, ball = self.cfg, self.ball
-        if math.hypot(vx, vy) >= cfg.stop_speed or abs(math.hypot(x, y) - cfg.track_radius) > self._hold:
+        speed, radius = math.sqrt(vx * vx + vy * vy), math.sqrt(x * x + y * y)
+        if speed >= cfg.stop_speed or abs(radius - cfg.track_radius) > self._hold:
             return False
         if vx or vy:
             ball.velocity = (0.0, 0.0)
@@ -422,18 +437,23 @@ class _Episode:
         return True
 
     def _step(self) -> None:
-        """One physics step: the stop rule, else the trough's slope and the Coulomb rolling friction as a force."""
+        """One physics step: the viscous rolling resistance, and unless the stop rule holds the ball, the trough's
+        slope and the Coulomb rolling friction, all as a force."""
         cfg, ball = self.cfg, self.ball
         (x, y), (vx, vy) = ball.position, ball.velocity
-        if not self._stop_if_slow(x, y, vx, vy):
-            radius = math.hypot(x, y)
+        if self._stop_if_slow(x, y, vx, vy):
+            (vx, vy), push_x, push_y = ball.velocity, 0.0, 0.0
+        else:
+            radius = math.sqrt(x * x + y * y)
             offset = radius - cfg.track_radius
             push = -cfg.trough_damping * (x * vx + y * vy) / radius  # radial, outwards positive
             if abs(offset) > cfg.trough_flat:
                 push -= cfg.trough_stiffness * math.copysign(abs(offset) - cfg.trough_flat, offset)
-            speed = math.hypot(vx, vy)
+            speed = math.sqrt(vx * vx + vy * vy)
             drag = self._friction / speed if speed > 0.0 else 0.0
-            ball.force = (push * x / radius - drag * vx, push * y / radius - drag * vy)
+            push_x, push_y = push * x / radius - drag * vx, push * y / radius - drag * vy
+        ball.force = (push_x - self._viscous * vx, push_y - self._viscous * vy)
+        ball.torque = -self._viscous_spin * ball.angular_velocity
         self.space.step(cfg.dt)
         self.steps += 1
 
@@ -445,7 +465,8 @@ class _Episode:
         space.iterations = cfg.iterations
         # pymunk's error biases are the fraction of an overlap (of a constraint error) left after one second
         space.collision_bias = (1.0 - cfg.overlap_correction) ** (1.0 / cfg.dt)
-        space.damping = math.exp(-cfg.rolling_damping)  # fraction of velocity kept per second
+        # the viscous damping as a force and a torque: pymunk's own would take the C library's pow() every step
+        keep = float(exp(np.array(-cfg.rolling_damping * cfg.dt)))  # fraction of velocity kept per step
         ball = pymunk.Body(cfg.ball_mass, pymunk.moment_for_circle(cfg.ball_mass, 0.0, cfg.ball_radius))
         x, y, vx, vy, spin = self._state.tolist()
         ball.position, ball.velocity, ball.angular_velocity = (x, y), (vx, vy), spin
@@ -455,11 +476,12 @@ class _Episode:
         inner, outer = cfg.track_radius - cfg.track_play, cfg.track_radius + cfg.track_play
         groove = pymunk.SlideJoint(space.static_body, ball, (0.0, 0.0), (0.0, 0.0), inner, outer)
         groove.error_bias = (1.0 - cfg.groove_correction) ** (1.0 / cfg.dt)
+        self._viscous = cfg.ball_mass * (1.0 - keep) / cfg.dt
+        self._viscous_spin = ball.moment * (1.0 - keep) / cfg.dt
         space.add(ball, shape, groove, *self._walls(space.static_body))
         self.space, self.ball = space, ball
         self._links = [self._link(index) for index in range(len(LINKS))]
-        # per link: None while parked, False when its pose must be set at the next step, True while it is tracked
-        self._posed: list[bool | None] = [None] * len(LINKS)
+        self._parked = [True] * len(LINKS)
         self._low_parts: list[list[float]] = [[0.0] * 6 for _ in LINKS]  # each link's low part now, 3D
         self._link_of = {segment: index for index, (_, segment) in enumerate(self._links)}
         space.on_collision(BALL_TYPE, ARM_TYPE, pre_solve=self._contact_depth)
@@ -468,9 +490,9 @@ class _Episode:
         """The robot base and the arena rim, a polygon of segments whose inner faces touch rim_radius."""
         cfg = self.cfg
         thickness = 2.0
-        corner = (cfg.rim_radius + thickness) / math.cos(math.pi / cfg.rim_segments)
-        angles = [2.0 * math.pi * k / cfg.rim_segments for k in range(cfg.rim_segments + 1)]
-        corners = [(corner * math.cos(a), corner * math.sin(a)) for a in angles]
+        sin, cos = sincos(2.0 * np.pi * np.arange(cfg.rim_segments + 1) / cfg.rim_segments)
+        corner = (cfg.rim_radius + thickness) / float(sincos(np.array(np.pi / cfg.rim_segments))[1])
+        corners = list(zip((corner * cos).tolist(), (corner * sin).tolist(), strict=True))
         walls = [pymunk.Circle(static, cfg.base_radius)]
         walls += [pymunk.Segment(static, a, b, thickness) for a, b in zip(corners, corners[1:], strict=False)]
         for wall in walls:
@@ -482,6 +504,7 @@ class _Episode:
         """A parked kinematic link that collides with the ball only."""
         cfg = self.cfg
         body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+        body.position_func = _posed_by_drive  # never integrated, so never turned (see the module's docstring)
         body.position = (_PARK_MM * (index + 2), _PARK_MM)
         segment = pymunk.Segment(body, (0.0, 0.0), (0.0, 0.0), cfg.link_radii[index])
         segment.friction, segment.elasticity, segment.collision_type = cfg.arm_friction, cfg.arm_elasticity, ARM_TYPE
@@ -528,7 +551,12 @@ def contact_gap(
     u = ((cx - x0) * dx + (cy - y0) * dy + (ball_height - z0) * dz) / length2 if length2 > 1e-12 else 0.0
     u = min(max(u, 0.0), 1.0)
     hx, hy, z = x0 + u * dx - cx, y0 + u * dy - cy, z0 + u * dz
-    reach2 = (ball_radius + link_radius) ** 2 - (z - ball_height) ** 2
-    distance = math.hypot(hx, hy)
+    reach, rise = ball_radius + link_radius, z - ball_height
+    reach2 = reach * reach - rise * rise  # products, not ** (the C library's pow)
+    distance = math.sqrt(hx * hx + hy * hy)
     gap = distance - math.sqrt(reach2) if reach2 > 0.0 else math.inf
     return gap, ((hx / distance, hy / distance) if distance > 1e-9 else None)
+
+
+def _posed_by_drive(body: pymunk.Body, dt: float) -> None:
+    """A link body's position step: none, since ``_Episode._drive`` poses it at every step."""

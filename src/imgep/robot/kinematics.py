@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from imgep.portable import sincos
+
 JOINT_NAMES = ("m1", "m2", "m3", "m4", "m5", "m6")
 MOTOR_IDS = (1, 2, 3, 4, 5, 6)
 DMP_LOW_DEG = (-180.0, -40.0, -50.0, -70.0, -50.0, -50.0)  # DMP output −1 maps here (APEX environments.py)
@@ -37,7 +39,12 @@ def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
     ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
     rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    return rz @ ry @ rx
+    return _product(_product(rz, ry), rx)
+
+
+def _product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The (3, 3) matrix product a·b without BLAS, which no constant of the simulator depends on."""
+    return (a[:, :, None] * b[None, :, :]).sum(axis=1)
 
 
 def _signed_permutation(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -57,18 +64,6 @@ _LINK_M4 = _URDF_JOINTS[3][0][1]  # m3 -> m4 along the column
 _HEAD_UP, _HEAD_FORWARD = -_URDF_JOINTS[4][0][1], -_URDF_JOINTS[4][0][2]  # m4 -> m5: up the column, then forward
 _LINK_M6 = _URDF_JOINTS[5][0][1]  # m5 -> m6 along the head
 
-# (6, 6) radians per degree from the joint angles to the closed form's angles (see forward_kinematics)
-_ANGLE_MAP = np.deg2rad(
-    [
-        [1, 0, 0, 0, 0, 0],
-        [0, 1, 0, 0, 0, 0],
-        [0, 1, 1, 0, 0, 0],
-        [0, 0, 0, 1, 0, 0],
-        [0, 0, 0, 0, -1, 0],
-        [0, 0, 0, 0, -1, -1],
-    ]
-)
-
 _CHAIN = tuple(
     (np.asarray(xyz), *_signed_permutation(_rpy_matrix(*rpy)), axis, axis_sign * orientation)
     for (xyz, rpy, axis, axis_sign), orientation in zip(_URDF_JOINTS, ORIENTATIONS, strict=True)
@@ -81,24 +76,36 @@ def dmp_to_degrees(y: np.ndarray) -> np.ndarray:
     return (np.asarray(y, dtype=np.float64) + 1.0) * (0.5 * (high - low)) + low
 
 
-def forward_kinematics(q_deg: np.ndarray) -> np.ndarray:
+def forward_kinematics(q_deg: np.ndarray, *, screen: bool = False) -> np.ndarray:
     """Joint angles (..., 6) in degrees -> points (..., 6, 3) in metres in the base frame.
 
     Rows follow POINT_NAMES: the shoulder (m2 axis), the m3, m4, m5 and m6 joint origins, then the tool tip.
     This is the URDF chain (``forward_kinematics_urdf``) in closed form: m2 and m3 pitch the column in the arm's
     vertical plane, m4 rolls the head about the forearm, m5 and m6 pitch the head about parallel axes, and m1 turns
     it all about the vertical.
+
+    ``screen`` takes numpy's float32 sines instead, several times faster and within 1e-7 m of the exact points,
+    but not the same bits on every CPU: only for deciding where the exact ones are needed.
     """
     q = np.asarray(q_deg, dtype=np.float64)
     if q.shape[-1:] != (6,):
         raise ValueError(f"q_deg: expected shape (..., 6), got {q.shape}")
     lead = q.shape[:-1]
-    # one product gives the chain's angles: yaw, column pitch (shoulder link, forearm), head roll, head pitch (m5
-    # link, tool), with the URDF's orientation and axis signs folded in; float32 sines because numpy's float64
-    # kernels are ~10x slower here, and 1e-7 rad is far below the motors' 0.29° resolution
-    angles = _ANGLE_MAP @ q.reshape(-1, 6).T
-    angles32 = angles.astype(np.float32)
-    cos, sin = np.cos(angles32).astype(np.float64), np.sin(angles32).astype(np.float64)
+    # the chain's angles: yaw, column pitch (shoulder link, forearm), head roll, head pitch (m5 link, tool), with
+    # the URDF's orientation and axis signs folded in; sums of two joints written out (no BLAS) and the sines from
+    # imgep.portable, so that every CPU gets the same bits
+    joints = q.reshape(-1, 6).T
+    angles = np.empty((6, joints.shape[1]))
+    angles[0], angles[1], angles[3] = joints[0], joints[1], joints[3]
+    np.add(joints[1], joints[2], out=angles[2])
+    np.negative(joints[4], out=angles[4])
+    np.subtract(angles[4], joints[5], out=angles[5])
+    angles *= np.pi / 180.0
+    if screen:
+        angles32 = angles.astype(np.float32)
+        sin, cos = np.sin(angles32).astype(np.float64), np.cos(angles32).astype(np.float64)
+    else:
+        sin, cos = sincos(angles)
     c1, c2, c3, c4, c5, c6 = cos
     s1, s2, s3, s4, s5, s6 = sin
     points = np.empty((3, 6, len(c1)))  # coordinates, points, poses (rows contiguous)

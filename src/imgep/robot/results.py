@@ -20,6 +20,7 @@ import numpy as np
 
 from imgep.errors import ImgepError
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
+from imgep.portable import atan2, hypot
 from imgep.robot.log import MANIFEST, read_run
 
 FRAMES = ("arena-xy", "polar", "crop-px")
@@ -40,8 +41,8 @@ def frame_points(log, frame: str) -> np.ndarray:
     if frame == "polar":
         calibration = log.manifest["calibration"]
         v = px - np.asarray(calibration["centre_px"])
-        r = np.hypot(v[:, 0], v[:, 1]) / calibration["radius_px"]
-        return np.stack([2.0 * r - 1.0, np.arctan2(v[:, 1], v[:, 0]) / np.pi], axis=1)
+        r = hypot(v[:, 0], v[:, 1]) / calibration["radius_px"]
+        return np.stack([2.0 * r - 1.0, atan2(v[:, 1], v[:, 0]) / np.pi], axis=1)
     raise ImgepError(f"unknown robot coverage frame {frame!r}; choose one of {', '.join(FRAMES)}")
 
 

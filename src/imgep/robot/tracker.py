@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from imgep.errors import check_settings
+from imgep.portable import atan2, hypot
 
 __all__ = ["BallTracker", "Detection", "TrackerConfig", "ball_features", "polar", "wrapped_angle_change"]
 
@@ -167,7 +168,7 @@ def polar(ball_px: np.ndarray, arena_centre_px: np.ndarray) -> np.ndarray:
     atan2(b_v − a_v, b_u − a_u) rad in [−π, π]). NaN centres give NaN.
     """
     d = np.asarray(ball_px, dtype=np.float64) - np.asarray(arena_centre_px, dtype=np.float64)
-    return np.stack([np.hypot(d[..., 0], d[..., 1]), np.arctan2(d[..., 1], d[..., 0])], axis=-1)
+    return np.stack([hypot(d[..., 0], d[..., 1]), atan2(d[..., 1], d[..., 0])], axis=-1)
 
 
 def ball_features(ball_px: np.ndarray, arena_centre_px: np.ndarray, config: TrackerConfig | None = None) -> np.ndarray:
