@@ -154,7 +154,9 @@ def rbf_basis(n_steps: int = 50, n_basis: int = 7, sdev: float = 10.0) -> np.nda
     return np.ascontiguousarray(bumps[:, :n_steps].T)
 
 
-BLOCK = 128  # episodes per block: a block's (T, J, B) arrays stay in the cache, and no call is too small
+BLOCK = 128  # episodes per block of the kinematics: its (T, J, B) arrays stay in the cache
+_SUM_BLOCK = 512  # episodes per block of ``basis_sum``: fewer, larger calls (measured fastest on 2 cores)
+_ONE_PRODUCT = 32  # up to this many episodes, ``basis_sum`` forms all its products in one call
 
 
 def basis_sum(basis: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
@@ -167,17 +169,24 @@ def basis_sum(basis: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
     steps = basis.shape[0]
     out = np.empty((steps, j, n))
     columns = basis.T[:, :, None, None]  # (K, T, 1, 1)
-    total = out if n <= BLOCK else np.empty((steps, j, BLOCK))
-    term = np.empty(total.shape)
-    for start in range(0, n, BLOCK):
-        c = np.ascontiguousarray(coeffs[start : start + BLOCK].transpose(2, 1, 0))  # (K, J, B)
+    width = min(n, _SUM_BLOCK)
+    total = out if n <= width else np.empty((steps, j, width))  # contiguous: the strided columns of out are slow
+    term = np.empty((steps, j, width))
+    for start in range(0, n, width):
+        c = np.ascontiguousarray(coeffs[start : start + width].transpose(2, 1, 0))  # (K, J, B)
         block, part = total[..., : c.shape[-1]], term[..., : c.shape[-1]]
-        np.multiply(columns[0], c[0], out=block)
-        for col in range(1, k):
-            np.multiply(columns[col], c[col], out=part)
-            block += part
+        if c.shape[-1] <= _ONE_PRODUCT:  # few episodes: every product in one call, then the sums in order
+            products = columns * c[:, None]  # (K, T, J, B)
+            np.add(products[0], products[1], out=block)
+            for col in range(2, k):
+                block += products[col]
+        else:
+            np.multiply(columns[0], c[0], out=block)
+            for col in range(1, k):
+                np.multiply(columns[col], c[col], out=part)
+                block += part
         if total is not out:
-            out[..., start : start + BLOCK] = block
+            out[..., start : start + width] = block
     return np.clip(out, -1.0, 1.0, out=out)
 
 

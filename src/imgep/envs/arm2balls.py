@@ -149,7 +149,7 @@ class Arm2Balls(Environment):
         rest = self.ball_start if ball_start is None else ball_start  # (2,) or (N, 2)
         start = rest if ball_start is None else rest[:, None, :]
         size = self.config.object_size
-        if trajectories:
+        if trajectories or n < SCREEN_FROM:
             hand = hand_positions(q, self.link_lengths)  # (N, T, 2)
             final, touching = hand[:, -1].copy(), _within(hand, start, size)
         else:
@@ -231,6 +231,7 @@ class Arm2Balls(Environment):
 
 
 SCREEN_MARGIN = 1e-3  # float32 kinematics err by < 2e-5 here (7 angles < 7π, links summing to 1): 50× that
+SCREEN_FROM = 32  # episodes: below this the screen's own ufunc calls cost more than the exact steps it saves
 
 
 def _within(hand: np.ndarray, start: np.ndarray, size: float) -> np.ndarray:
@@ -250,7 +251,11 @@ def _near_ball(q: np.ndarray, link_lengths: np.ndarray, start: np.ndarray, radiu
     lengths = np.asarray(link_lengths, dtype=np.float32)[None, :, None]
     near = np.empty((q.shape[0], q.shape[1]), dtype=bool)
     for first in range(0, q.shape[0], BLOCK):
-        phi = np.cumsum(joints[..., first : first + BLOCK], axis=1, dtype=np.float32)
+        block = joints[..., first : first + BLOCK]
+        phi = np.empty(block.shape, dtype=np.float32)
+        phi[:, 0] = block[:, 0]
+        for j in range(1, block.shape[1]):
+            np.add(phi[:, j - 1], block[:, j], out=phi[:, j], casting="same_kind")
         phi *= np.float32(np.pi)
         x = (np.cos(phi) * lengths).sum(axis=1)  # (T, B)
         y = (np.sin(phi) * lengths).sum(axis=1)
@@ -273,10 +278,13 @@ def hand_positions(q: np.ndarray, link_lengths: np.ndarray) -> np.ndarray:
     hand = np.empty((n, steps, 2))
     for start in range(0, n, BLOCK):
         block = joints[..., start : start + BLOCK]
-        phi = np.empty(block.shape)
-        phi[:, 0] = block[:, 0]
-        for j in range(1, n_joints):
-            np.add(phi[:, j - 1], block[:, j], out=phi[:, j])
+        if block.shape[-1] < 16:  # one call; on wide blocks the joint-by-joint additions are faster (same sums)
+            phi = np.cumsum(block, axis=1)
+        else:
+            phi = np.empty(block.shape)
+            phi[:, 0] = block[:, 0]
+            for j in range(1, n_joints):
+                np.add(phi[:, j - 1], block[:, j], out=phi[:, j])
         phi *= np.pi
         trig = np.empty((2, *block.shape))  # l·sin, l·cos
         sincos_into(phi.reshape(-1), trig.reshape(2, -1), _lengths(tuple(link_lengths), block.shape))
