@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from imgep.metapolicy import NearestNeighbourPolicy
+from imgep.metapolicy import NearestNeighbourPolicy, squared_distances
 
 
 def filled_policy(rng, n=500, dim=4, n_params=6):
@@ -57,3 +57,22 @@ def test_perturbation_noise_and_bounds(rng):
     assert abs(samples[:, 0].std() - 0.05) < 0.002 and abs(samples[:, 0].mean()) < 0.002
     assert samples.max() <= 1.0 and samples.min() >= -1.0
     assert np.mean(samples[:, 1] == 1.0) > 0.3  # clipped at the bound, not reflected
+
+
+def test_the_nearest_neighbour_is_the_exact_distances_argmin_ties_included():
+    """The answer is the argmin of ``squared_distances`` (the earliest row on ties), on archives full of exact and
+    near ties, searched whole or from a later row."""
+    rng = np.random.default_rng(7)
+    for dim in (3, 4, 10):
+        codes = rng.normal(size=(600, dim))
+        codes[300:400] = codes[:100]  # exact duplicates: the earlier row must win
+        codes[400:500] = codes[:100] + rng.choice([-1, 1], size=(100, dim)) * np.spacing(np.abs(codes[:100]))
+        policy = NearestNeighbourPolicy(capacity=600, n_params=1, dim=dim, noise=0.0)
+        policy.add(np.zeros((600, 1)), codes)
+        dims = tuple(range(dim))
+        for goal in [*codes[::37], *(codes[::41] + 1e-9), *rng.normal(size=(20, dim))]:
+            exact = squared_distances(codes.T, goal)
+            assert policy.nearest(goal, dims) == (int(np.argmin(exact)), float(exact.min()))
+            start = 250
+            found = policy.nearest(goal, dims, start)
+            assert found == (start + int(np.argmin(exact[start:])), float(exact[start:].min()))

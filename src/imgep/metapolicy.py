@@ -21,7 +21,6 @@ class NearestNeighbourPolicy:
         self.noise, self.low, self.high = noise, low, high
         self.params = np.empty((capacity, n_params))
         self._codes = np.empty((dim, capacity))  # dimension-major copy of the encodings
-        self._scratch = np.empty((2, capacity))
         self.size = 0
         self._varied: set[tuple[int, ...]] = set()
 
@@ -49,7 +48,7 @@ class NearestNeighbourPolicy:
         newer row is strictly nearer, which equals a full search over [0, size).
         """
         codes = self._codes[self._rows(dims), start : self.size]
-        scores = squared_distances(codes, goal, self._scratch[:, : self.size - start])
+        scores = squared_distances(codes, goal)
         i = int(np.argmin(scores))
         dist = float(scores[i])
         if best is not None and not dist < best[1]:
@@ -71,16 +70,14 @@ class NearestNeighbourPolicy:
         return out
 
 
-def squared_distances(points: np.ndarray, goal: np.ndarray, scratch: np.ndarray | None = None) -> np.ndarray:
+def squared_distances(points: np.ndarray, goal: np.ndarray) -> np.ndarray:
     """Σ_d (points[d] − goal[d])² for (D, S) points and a (D,) goal, summed in dimension order: (S,).
 
-    ``scratch`` (2, S) holds the result (row 0) and a work row; without it they are allocated.
+    All the differences and squares in two calls, then one addition per dimension: few calls, whatever D.
     """
-    out, term = np.empty((2, points.shape[1])) if scratch is None else scratch
-    np.subtract(points[0], goal[0], out=out)
-    out *= out
-    for d in range(1, len(goal)):
-        np.subtract(points[d], goal[d], out=term)
-        term *= term
+    terms = points - goal[:, None]
+    terms *= terms
+    out = terms[0]
+    for term in terms[1:]:
         out += term
     return out
