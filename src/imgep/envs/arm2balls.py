@@ -169,7 +169,7 @@ class Arm2Balls(Environment):
     def _final_and_touching(self, q: np.ndarray, start: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
         """The final hand (N, 2) and where it touches the ball, (N, T) bool, with the exact kinematics evaluated
         only at the last step and at the steps a float32 estimate puts within ``size + SCREEN_MARGIN`` of the
-        ball: the result is the exact kinematics' at every step (the estimate errs by < 1e-4, see
+        ball: the result is the exact kinematics' at every step (the estimate errs by < 2e-5, see
         ``_near_ball``), at a fraction of the cost."""
         near = _near_ball(q, self.link_lengths, start, size + SCREEN_MARGIN)
         near[:, -1] = True
