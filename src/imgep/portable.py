@@ -50,13 +50,16 @@ _P = (1.66666666666666019037e-01, -2.77777777770155933842e-03, 6.613756321437934
 def sincos(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(sin x, cos x) of a float64 array of any shape, |x| <= 2^19·π/2."""
     x = np.asarray(x, dtype=np.float64)
-    if x.size and not (x.max() <= _SINCOS_LIMIT and x.min() >= -_SINCOS_LIMIT):
+    if x.size <= _SMALL:  # checked and computed on Python floats: ufunc calls would cost more than the work
+        values = x.reshape(-1).tolist()
+        if not all(-_SINCOS_LIMIT <= v <= _SINCOS_LIMIT for v in values):
+            raise ValueError(f"sincos: |x| must be <= {_SINCOS_LIMIT:.0f} and finite, got {values}")
+        pairs = np.array([sincos_scalar(v) for v in values], dtype=np.float64).reshape(-1, 2)
+        return pairs[:, 0].reshape(x.shape), pairs[:, 1].reshape(x.shape)
+    if not (x.max() <= _SINCOS_LIMIT and x.min() >= -_SINCOS_LIMIT):
         raise ValueError(f"sincos: |x| must be <= {_SINCOS_LIMIT:.0f} and finite, got max {np.abs(x).max()}")
     out = np.empty((2, x.size))
-    if x.size <= _SMALL:
-        out[:] = np.array([sincos_scalar(v) for v in x.reshape(-1).tolist()]).reshape(-1, 2).T
-    else:
-        sincos_into(np.ascontiguousarray(x).reshape(-1), out)
+    sincos_into(np.ascontiguousarray(x).reshape(-1), out)
     return out[0].reshape(x.shape), out[1].reshape(x.shape)
 
 
@@ -200,27 +203,22 @@ def _floor(v: float) -> float:
     return float(math.floor(v)) if v else v
 
 
-def _mod_scalar(k: float, n: float) -> float:
-    return _floor(k * (1.0 / n)) * -n + k
-
-
-def _horner_scalar(z: float, coeffs: tuple[float, ...]) -> float:
-    out = z * coeffs[-1]
-    for c in coeffs[-2:0:-1]:
-        out = (out + c) * z
-    return out + coeffs[0]
-
-
 def sincos_scalar(x: float, scale: float = 1.0) -> tuple[float, float]:
-    """scale·sin x, scale·cos x of a Python float, in ``sincos_into``'s order of operations (unchecked domain)."""
-    k = _rint(x * _INV_PIO2)
+    """scale·sin x, scale·cos x of a Python float, in ``sincos_into``'s order of operations (unchecked domain).
+
+    The helpers are written out inline (this runs a few times an episode); each line is one array operation there.
+    """
+    v = x * _INV_PIO2
+    k = math.copysign(float(round(v)), v)  # np.rint: half to even, the sign of a zero kept
     r = k * -_PIO2_1 + x
     r = r - k * _PIO2_1T
     z = r * r
-    sin = _horner_scalar(z, _S) * z * r + r
-    cos = _horner_scalar(z, _C) * z * z + (z * -0.5 + 1.0)
-    m = _mod_scalar(k, 2.0)
-    sign = math.copysign(1.0, 1.5 - _mod_scalar(k, 4.0)) * scale
+    s1, s2, s3, s4, s5, s6 = _S
+    c1, c2, c3, c4, c5, c6 = _C
+    sin = (((((((z * s6 + s5) * z + s4) * z + s3) * z + s2) * z + s1) * z) * r) + r
+    cos = ((((((z * c6 + c5) * z + c4) * z + c3) * z + c2) * z + c1) * z) * z + (z * -0.5 + 1.0)
+    m = _floor(k * 0.5) * -2.0 + k
+    sign = math.copysign(1.0, 1.5 - (_floor(k * 0.25) * -4.0 + k)) * scale
     cos_m, sin_m = cos * m, sin * m
     keep = 1.0 - m
     return (sin * keep + cos_m) * sign, (cos * keep - sin_m) * sign
