@@ -70,7 +70,8 @@ def arena_contacts() -> str:
         rows = round(seconds / config.dt) + 1
         path = np.tile(finger, (rows, 1))
         path[:, 0] = np.linspace(*sweep, rows)
-        ball = reseed(np.array([np.cos(np.radians(start)), np.sin(np.radians(start)), 0.0, 0.0, 0.0]), config, None)
+        sin, cos = portable.sincos(np.radians(np.array(start)))  # not np.cos: its bits depend on the CPU
+        ball = reseed(np.array([float(cos), float(sin), 0.0, 0.0, 0.0]), config, None)
         result = Arena(config).run(ball, path, settle_seconds=2.0, record_track=True)
         assert result.contact, "the probe's sweeps must touch the ball"
         arrays |= {f"{k}/state": result.state, f"{k}/track": result.track, f"{k}/steps": np.array(result.steps)}

@@ -22,6 +22,7 @@ import scalar_reference as ref
 
 from imgep import portable
 from imgep.envs import Arm2Balls
+from imgep.numerics import numpy_simd
 
 HERE = Path(__file__).parent
 PROBE = HERE / "numerics_probe.py"
@@ -133,9 +134,7 @@ def _probe(extra_env: dict[str, str]) -> dict:
 
 def older_cpu_environment() -> dict[str, str]:
     """Switch off every optional CPU feature numpy, OpenCV, torch and glibc's libm would dispatch on here."""
-    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
-
-    found = [name for name in __cpu_dispatch__ if __cpu_features__.get(name)]
+    found = numpy_simd()["found"]
     env = {"ATEN_CPU_CAPABILITY": "default", "GLIBC_TUNABLES": "glibc.cpu.hwcaps=-AVX2,-FMA,-AVX,-AVX512F",
            "OPENCV_CPU_DISABLE": "AVX512_SKX,AVX512_COMMON,AVX2,FMA3,AVX,FP16,POPCNT,SSE4_2"}  # fmt: skip
     if found:

@@ -115,7 +115,7 @@ def numpy_simd() -> dict[str, list[str]]:
 
     NPY_DISABLE_CPU_FEATURES removes features from what numpy reports, so ``found`` is what numpy really uses.
     """
-    umath = _umath()
+    umath = np._core._multiarray_umath
     features = umath.__cpu_features__
     dispatch = list(umath.__cpu_dispatch__)
     return {
@@ -127,14 +127,7 @@ def numpy_simd() -> dict[str, list[str]]:
 
 def numpy_features() -> dict[str, bool]:
     """Which CPU features numpy detected, by numpy's names (e.g. AVX2, FMA3, AVX512_SKX)."""
-    return dict(_umath().__cpu_features__)
-
-
-def _umath():
-    try:
-        return np._core._multiarray_umath
-    except AttributeError:  # numpy < 2
-        return np.core._multiarray_umath
+    return dict(np._core._multiarray_umath.__cpu_features__)
 
 
 def threadpools() -> list[dict]:
@@ -142,12 +135,8 @@ def threadpools() -> list[dict]:
 
     ``numpy`` marks the libraries numpy ships (scipy may load its own OpenBLAS beside them, or not).
     """
-    try:
-        from threadpoolctl import threadpool_info
-    except ImportError:  # not a dependency of the package: fall back on what numpy's build says
-        blas = np.show_config(mode="dicts")["Build Dependencies"]["blas"]
-        return [{"user_api": "blas", "internal_api": blas.get("name"), "version": blas.get("version"),
-                 "architecture": None, "num_threads": None, "library": None, "numpy": True}]  # fmt: skip
+    from threadpoolctl import threadpool_info
+
     home = os.path.dirname(np.__file__)
     keep = ("user_api", "internal_api", "prefix", "version", "architecture", "threading_layer", "num_threads")
     return [

@@ -206,10 +206,9 @@ def _floor(v: float) -> float:
 def sincos_scalar(x: float, scale: float = 1.0) -> tuple[float, float]:
     """scale·sin x, scale·cos x of a Python float, in ``sincos_into``'s order of operations (unchecked domain).
 
-    The helpers are written out inline (this runs a few times an episode); each line is one array operation there.
+    The polynomials and modulos are written out inline (this runs a few times an episode).
     """
-    v = x * _INV_PIO2
-    k = math.copysign(float(round(v)), v)  # np.rint: half to even, the sign of a zero kept
+    k = _rint(x * _INV_PIO2)
     r = k * -_PIO2_1 + x
     r = r - k * _PIO2_1T
     z = r * r
@@ -235,7 +234,7 @@ def _atan_scalar(a: float) -> float:
     elif band == 3:
         t = (a - 1.5) / (1.0 + 1.5 * a)
     else:
-        t = -1.0 / a if a != 0.0 else -math.inf
+        t = -1.0 / a
     return _ATAN_HI_LIST[band] - ((_atan_poly(t) - _ATAN_LO_LIST[band]) - t)
 
 
