@@ -35,7 +35,9 @@ def read_back() -> dict[str, str]:
                 h.update(name.encode())
                 h.update(np.ascontiguousarray(image).tobytes())
         digests[folder.name] = h.hexdigest()
-    digests["results"] = _json_digest(collect(ROOT))
+    results = collect(ROOT)
+    results.pop("folder")  # where the clone lies, not what it holds
+    digests["results"] = _json_digest(results)
     return digests
 
 
