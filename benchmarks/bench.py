@@ -15,8 +15,8 @@ import tracemalloc
 import numpy as np
 
 from imgep.algorithms import build_goal_space, get_algorithm
-from imgep.datasets import uniform_dataset
 from imgep.envs import Arm2Balls
+from imgep.envs.arm2balls import uniform_dataset
 from imgep.envs.render import render_observations
 from imgep.explorer import Explorer
 

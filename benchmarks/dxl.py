@@ -1,7 +1,7 @@
 """The hardware control step over the XL-320 emulator on a pseudo-terminal (``make bench``).
 
 One control step of the authors' timing (spec section 1.4) is a Sync Write of the six goals and a Sync Read of
-addresses 37..50 of the six motors, through ``imgep.robot.ergojr.ErgoJr``; it must fit well inside the 0.15 s
+addresses 37..50 of the six motors, through ``imgep.hardware.ergojr.ErgoJr``; it must fit well inside the 0.15 s
 control period. The emulator answers at once, so a real bus adds the motors' return delays (500 µs each by
 default) and the USB adapter's latency (16 ms with an FTDI's default latency timer).
 """
@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from imgep.robot.dxl.bus import Bus
-from imgep.robot.dxl.emulator import PtyEmulator
-from imgep.robot.ergojr import ErgoJr
+from imgep.hardware.dxl.bus import Bus
+from imgep.hardware.dxl.emulator import PtyEmulator
+from imgep.hardware.ergojr import ErgoJr
 
 PERIOD_S = 0.15  # the authors' control period
 

@@ -13,12 +13,13 @@ from pathlib import Path
 
 import numpy as np
 
+from imgep.algorithms import robot_explore_config
 from imgep.envs import make_env
-from imgep.robot.arena import initial_state
-from imgep.robot.camera import render_frame
-from imgep.robot.capture import capture, robot_explore_config
-from imgep.robot.kinematics import dmp_to_degrees, forward_kinematics
-from imgep.robot.motors import execute, reset_path
+from imgep.envs.ergojr.camera import render_frame
+from imgep.envs.ergojr.kinematics import dmp_to_degrees, forward_kinematics
+from imgep.envs.ergojr.motors import execute, reset_path
+from imgep.envs.ergojr.physics import initial_state
+from imgep.robot_runner import capture
 
 TARGET = 200.0  # simulated RPE episodes per second
 REAL_ROBOT_SECONDS = 8.6  # the authors' episode on hardware

@@ -20,7 +20,7 @@ def env(request) -> Arm2Balls:
 @pytest.fixture(scope="session")
 def uniform_data() -> dict[str, np.ndarray]:
     """2048 observations with ball and distractor uniform in [-1, 1]^4, and their positions."""
-    from imgep.datasets import uniform_dataset
+    from imgep.envs.arm2balls import uniform_dataset
 
     return uniform_dataset(Arm2Balls(), 2048, np.random.default_rng(0))
 

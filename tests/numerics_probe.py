@@ -17,8 +17,8 @@ import numpy as np
 from imgep import portable
 from imgep.algorithms import build_goal_space, get_algorithm
 from imgep.envs import Arm2Balls, make_env
+from imgep.envs.ergojr.physics import Arena, ArenaConfig, reseed
 from imgep.explorer import Explorer
-from imgep.robot.arena import Arena, ArenaConfig, reseed
 
 
 def digest(arrays: dict[str, np.ndarray]) -> str:

@@ -5,19 +5,21 @@ from pathlib import Path
 
 import pytest
 
+from imgep import envs
 from imgep.algorithms import ONLINE_EPOCHS
 from imgep.campaign import CampaignSpecError, load_spec, plan
 from imgep.executors import run_campaign
+from imgep.figures import plot_coverage_curves
 from imgep.formats.manifest import MANIFEST_FILE
 from imgep.formats.run import RECORD_FILE
 from imgep.numerics import platform_key
-from imgep.results import aggregate
+from imgep.results import aggregate, curves
 
 BASE = """
 name = "c"
 episodes = 500
 seeds = 2
-controllers = ["dmp", "rbf"]
+sweep = { controller = ["dmp", "rbf"] }
 algorithms = ["rpe", "rge-efr", "rge-online"]
 """
 
@@ -69,14 +71,15 @@ def test_an_algorithm_may_have_its_own_seeds(tmp_path):
     [
         (BASE + "colour = 3\n", "unknown key 'colour'"),
         (BASE.replace('"rpe", ', '"rpe", "rge-magic", '), "algorithms: unknown algorithm 'rge-magic'"),
-        (BASE.replace('"dmp", ', '"dmp", "pid", '), "controllers: unknown name 'pid'"),
+        (BASE.replace('"dmp", ', '"dmp", "pid", '), "settings for rpe: controller 'pid'"),
+        (BASE.replace('"dmp", ', '"dmp", "dmp", '), "[sweep] controller must be a non-empty list of distinct"),
+        (BASE.replace("controller = [", "colour = ["), "[sweep]: unknown key 'colour'"),
         (BASE.replace("episodes = 500", "episodes = 0"), "episodes must be a positive integer"),
         (BASE.replace("seeds = 2", "seeds = [1, 1]"), "seeds must be a count or a list of distinct"),
         (BASE.replace('name = "c"\n', ""), "missing key 'name'"),
         (BASE + "[settings]\nsigma = 0.1\n", "[settings]: unknown key 'sigma'"),
         (BASE + "[settings]\nnoise = -1.0\n", "settings for rpe: noise -1.0: must be >= 0"),
         (BASE + "[settings]\nobject_size = 0.0\n", "settings for rpe: object_size 0.0: must be > 0"),
-        (BASE + '[settings]\ncontroller = "rbf"\n', "[settings]: unknown key 'controller'"),
         ('env = "mujoco"\n' + BASE, "env 'mujoco' is unknown; known: arm2balls"),
         (BASE + "[algorithm.mge-efr]\nbootstrap = 3\n", "[algorithm.mge-efr]: not one of this campaign's"),
         (BASE + "[algorithm.rge-efr]\nonline_epochs = 3\n", "online_epochs applies to rge-online only"),
@@ -109,10 +112,10 @@ def test_shipped_campaign_specs_parse():
         spec = load_spec(path)
         assert {"rpe", "rge-efr", "rge-vae", "mge-efr"} <= set(spec.algorithms)
     paper = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim.toml")
-    assert paper.seeds == tuple(range(20)) and paper.episodes == 10_000 and paper.controllers == ("dmp",)
+    assert paper.seeds == tuple(range(20)) and paper.episodes == 10_000 and paper.settings["controller"] == "dmp"
     assert paper.seeds_of("rge-online") == tuple(range(3))  # the simulated Online extra, sized
     rbf = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim-rbf.toml")
-    assert rbf.seeds == tuple(range(20)) and rbf.controllers == ("rbf",)
+    assert rbf.seeds == tuple(range(20)) and rbf.settings["controller"] == "rbf"
 
 
 def test_an_algorithm_with_another_model_is_a_tagged_condition_with_its_own_model(tmp_path):
@@ -165,3 +168,23 @@ def test_the_manifest_says_whether_the_runs_share_one_numerics_platform(tmp_path
     assert platforms[other["key"]]["platform"] == other and manifest["runs"][1]["numerics_key"] == other["key"]
     results = aggregate(tmp_path / "root" / MANIFEST_FILE)
     assert results["campaign_numerics"] == manifest["numerics"]
+
+
+@pytest.mark.parametrize(
+    ("env", "source", "episodes"), [("ergojr-sim", None, 24), ("reacher", "envs.reacher:Reacher", 300)]
+)
+def test_a_campaign_runs_aggregates_and_draws_on_any_registered_environment(tmp_path, monkeypatch, env, source,
+                                                                           episodes):  # fmt: skip
+    if source:
+        monkeypatch.setitem(envs.REGISTRY, env, source)  # a user's environment, registered by its import path
+    text = f'name = "e"\nenv = "{env}"\nepisodes = {episodes}\nseeds = 2\nalgorithms = ["rpe", "rge-efr"]\n'
+    spec = load_spec(write(tmp_path, text + "[settings]\nbootstrap = 8\n"))
+    manifest = run_campaign(spec, tmp_path / "root", log=lambda line: None)
+    assert manifest["variants"] == [env] and manifest["executed"] == 4  # no controller: the environment's name
+    assert [r["path"] for r in manifest["runs"]][:1] == [f"runs/{env}/rpe/seed00"]
+    results = aggregate(tmp_path / "root" / MANIFEST_FILE)
+    assert results["variants"] == [env] and results["algorithms"] == ["rpe", "rge-efr"]
+    assert {algo: g["seeds"] for algo, g in results["groups"][env].items()} == {"rpe": [0, 1], "rge-efr": [0, 1]}
+    figure, numbers = plot_coverage_curves(curves(results, env), title=env)
+    assert numbers["order"] == ["rpe", "rge-efr"] and len(figure.axes[0].lines) >= 2
+    assert all(0 < band["mean"][-1] <= 1 for band in numbers["bands"].values())

@@ -2,8 +2,9 @@ from dataclasses import asdict
 
 import numpy as np
 
-from imgep.datasets import uniform_dataset, write_uniform_dataset
+from imgep.datasets import write_dataset
 from imgep.envs import Arm2Balls
+from imgep.envs.arm2balls import uniform_dataset
 from imgep.envs.render import render_observations
 from imgep.formats.dataset import DATASET_FORMAT, fingerprint_images, load_dataset
 
@@ -31,9 +32,9 @@ def test_uniform_dataset_uses_the_environments_render_radii():
     assert not np.array_equal(data["images"], render_observations(data["ball"], data["distractor"]))
 
 
-def test_write_uniform_dataset(tmp_path):
+def test_write_dataset(tmp_path):
     env = Arm2Balls(controller="rbf")
-    meta = write_uniform_dataset(tmp_path / "d.npz", env, 120, seed=5)
+    meta = write_dataset(tmp_path / "d.npz", env, 120, seed=5)
     loaded, meta_back = load_dataset(tmp_path / "d.npz")
     assert meta_back == meta
     expected_meta = {"format": DATASET_FORMAT, "kind": "uniform", "seed": 5, "n": 120, "env": "arm2balls"}

@@ -9,8 +9,8 @@ import pytest
 
 from imgep import executors
 from imgep.campaign import load_spec, plan
-from imgep.datasets import uniform_dataset
 from imgep.envs import Arm2Balls
+from imgep.envs.arm2balls import uniform_dataset
 from imgep.errors import ImgepError
 from imgep.executors import run_campaign, run_state
 from imgep.formats.manifest import LAST_RUN_FILE, MANIFEST_FILE, MANIFEST_FORMAT, load_manifest
@@ -22,7 +22,6 @@ SPEC = """
 name = "t"
 episodes = 300
 seeds = 2
-controllers = ["dmp"]
 algorithms = ["rpe", "rge-efr", "mge-efr", "rge-online"]
 [algorithm.rge-online]
 bootstrap = 100

@@ -2,7 +2,8 @@ import numpy as np
 import pytest
 
 from imgep.algorithms import build_goal_space, get_algorithm
-from imgep.envs import Arm2Balls, Outcome
+from imgep.contract import Outcome
+from imgep.envs import Arm2Balls
 from imgep.errors import SettingError
 from imgep.explorer import ExploreConfig, Explorer, ResumeError
 from imgep.metrics import coverage

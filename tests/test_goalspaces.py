@@ -1,14 +1,17 @@
-"""Learned goal spaces on a small VAE trained once for the module (a few seconds on 2 cores)."""
+"""Goal spaces: engineered, and learned on a small VAE trained once for the session (a few seconds on 2 cores); and
+check_goal_space, the protocol's promises, on them and on broken ones."""
 
 import numpy as np
 import pytest
 
 from imgep.algorithms import build_goal_space
-from imgep.envs import Arm2Balls, Field, Outcome
-from imgep.errors import SettingError
+from imgep.contract import Field, Outcome
+from imgep.envs import Arm2Balls
+from imgep.errors import ImgepError, SettingError
 from imgep.explorer import ExploreConfig, Explorer
-from imgep.goalspaces import EngineeredGoalSpace, LearnedGoalSpace
+from imgep.goalspaces import EngineeredGoalSpace, GoalSpaceError, LearnedGoalSpace, Module, check_goal_space
 from imgep.metrics import coverage
+from imgep.sampling import UniformBox
 from imgep.vae import preset
 
 
@@ -133,3 +136,121 @@ def test_context_encodings_engineered_fields_and_learned_images(vae, data):
         assert space.context_dim() == 10
     with pytest.raises(SettingError, match="the context of arm2balls has none"):
         LearnedGoalSpace(Arm2Balls(random_start=True), vae).context_dim()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# check_goal_space: the protocol's promises, on the package's goal spaces and on broken ones
+# ---------------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("random_start", [False, True])
+@pytest.mark.parametrize("modular", [False, True])
+def test_the_engineered_goal_spaces_keep_the_promises(modular, random_start):
+    env = Arm2Balls(random_start=random_start)
+    check_goal_space(EngineeredGoalSpace(env, modular=modular), env)
+
+
+@pytest.mark.parametrize("sampler", ["normal", "kde"])
+@pytest.mark.parametrize("modular", [False, True])
+def test_the_learned_goal_spaces_keep_the_promises(vae, modular, sampler):
+    space = LearnedGoalSpace(Arm2Balls(), vae, modular=modular, sampler=sampler)
+    check_goal_space(space, Arm2Balls())
+    assert space.modules[0].sampler.describe()["kind"] == sampler  # the check started it: a KDE was fitted
+
+
+def test_the_online_goal_space_keeps_the_promises_once_fitted_on_the_episodes():
+    space = build_goal_space("rge-online", Arm2Balls(), train_config=preset("vae", epochs=1, threads=1))
+    check_goal_space(space, Arm2Balls(), n=24)
+    assert space.fitted and space.trained_on == 24
+
+
+class Float32Codes(EngineeredGoalSpace):
+    def encode(self, outcome):
+        return super().encode(outcome).astype(np.float32)
+
+
+class NoisyCodes(EngineeredGoalSpace):
+    def encode(self, outcome):
+        return super().encode(outcome) + np.random.default_rng().normal(0.0, 1e-3, (len(outcome), self.dim))
+
+
+class BatchDependentCodes(EngineeredGoalSpace):
+    def encode(self, outcome):
+        return super().encode(outcome) + 0.01 * len(outcome)
+
+
+class NaNCodes(EngineeredGoalSpace):
+    def encode(self, outcome):
+        codes = super().encode(outcome)
+        codes[0, 0] = np.nan
+        return codes
+
+
+class OverlappingModules(EngineeredGoalSpace):
+    def __init__(self, env):
+        super().__init__(env, modular=True)
+        self.modules = (Module("a", (0, 1, 2), UniformBox(3)), Module("b", (2, 3), UniformBox(2)))
+
+
+class MissingDimension(EngineeredGoalSpace):
+    def __init__(self, env):
+        super().__init__(env, modular=True)
+        self.modules = self.modules[:1]
+
+
+class NarrowSampler(EngineeredGoalSpace):
+    def __init__(self, env):
+        super().__init__(env, modular=True)
+        self.modules = (self.modules[0], Module("ball", (2, 3), UniformBox(3)))
+
+
+class Overshoot(UniformBox):
+    def sample(self, rng):
+        return rng.uniform(self.low, 2.0 * self.high, self.dim)
+
+
+class GoalsOutOfBounds(EngineeredGoalSpace):
+    def __init__(self, env):
+        super().__init__(env)
+        self.modules = (Module("all", (0, 1, 2, 3), Overshoot(4)),)
+
+
+class ArrayInDescription(EngineeredGoalSpace):
+    def describe(self):
+        return {**super().describe(), "low": np.zeros(4)}
+
+
+class WrongContextWidth(EngineeredGoalSpace):
+    def context_dim(self):
+        return super().context_dim() + 1
+
+
+@pytest.mark.parametrize(
+    ("space", "promise"),
+    [
+        (Float32Codes, r"encode gave \(32, 4\) float32, expected \(32, 4\) float64"),
+        (NoisyCodes, "encode is not deterministic: the same outcomes encode differently"),
+        (BatchDependentCodes, r"an outcome encodes differently alone and in a batch \(beyond 1e-05\)"),
+        (NaNCodes, "encode gave non-finite values"),
+        (OverlappingModules, r"the modules' dims \[\[0, 1, 2\], \[2, 3\]\] do not partition the 4 dimensions"),
+        (MissingDimension, r"the modules' dims \[\[0, 1\]\] do not partition the 4 dimensions"),
+        (NarrowSampler, "module 'ball' has 2 dims, its sampler draws 3"),
+        (GoalsOutOfBounds, r"module 'all': goal \[.*\] is outside the declared bounds \[-1.0, 1.0\]"),
+        (ArrayInDescription, r"describe\(\) is not JSON-able \(Object of type ndarray is not JSON serializable\)"),
+        (WrongContextWidth, r"encode_context gave \(1, 2\) float64, expected \(1, 3\)"),
+    ],
+)
+def test_a_broken_goal_space_is_caught_with_the_promise_it_breaks(space, promise):
+    env = Arm2Balls(random_start=True)
+    broken = space(env)
+    with pytest.raises(GoalSpaceError, match=rf"^goal space '{broken.name}' \({space.__name__}\): {promise}"):
+        check_goal_space(broken, env)
+    assert issubclass(GoalSpaceError, ImgepError)
+
+
+def test_a_learned_space_that_stays_unfitted_is_caught(vae):
+    class NeverFitted(LearnedGoalSpace):
+        def fit(self, outcome, *, seed, progress=None):
+            pass
+
+    space = NeverFitted(Arm2Balls(), None, train_config=preset("vae", epochs=1))
+    with pytest.raises(GoalSpaceError, match=r"^goal space 'vae' \(NeverFitted\): fitted is still False after fit"):
+        check_goal_space(space, Arm2Balls())

@@ -37,9 +37,11 @@ name = "golden"
 env = "arm2balls"
 episodes = 2000
 seeds = 3
-controllers = ["dmp", "rbf"]
 algorithms = ["rpe", "rge-efr", "mge-efr", "rge-vae", "rge-online", "rge-betavae", "mge-betavae"]
 threads = 1
+
+[sweep]
+controller = ["dmp", "rbf"]
 
 [models]
 vae = "vae.npz"
@@ -70,7 +72,7 @@ def compute_table(root: Path) -> dict:
     spec.write_text(SPEC)
     assert main(["campaign", str(spec), "--root", str(root)]) == 0
     runs = json.loads((root / "campaign.json").read_text())["runs"]
-    name = {id(r): f"{r['controller']}/{r['algo']}/seed{r['seed']:02d}" for r in runs}
+    name = {id(r): f"{r['variant']}/{r['algo']}/seed{r['seed']:02d}" for r in runs}
     keys |= {r["numerics_key"] for r in runs if r["algo"] in LEARNED}
     return {
         "histories": {name[id(r)]: r["history_sha256"] for r in runs},

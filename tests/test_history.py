@@ -6,7 +6,8 @@ The run format that writes and reads it is tested in tests/formats/test_run.py.
 import numpy as np
 import pytest
 
-from imgep.envs import Arm2Balls, Field, Outcome
+from imgep.contract import Field, Outcome
+from imgep.envs import Arm2Balls
 from imgep.history import History
 
 PHASES = ("bootstrap", "explore", "exploit")
@@ -52,14 +53,31 @@ def test_record_appends_rows_in_order(history):
 
 
 def test_memory_does_not_grow_as_it_runs(history):
-    buffers = [history.params, *history.outcomes.values(), history.encoding, history.goal, history.phase]
+    buffers = [history.params, *history.outcomes.values(), history.goal, history.phase]
+    keys = history.keys
     for i in range(10):
         history.record(np.zeros((1, 3)), outcome(1, i), np.zeros((1, 4)), phase="exploit")
-    assert history.size == 10
+    assert history.size == 10 and history.keys is keys and np.shares_memory(history.encoding, keys)
     arrays = history.arrays()
     assert all(np.shares_memory(a, b) for a, b in zip(
         [arrays["params"], arrays["ball"], arrays["distractor"], arrays["hand"], arrays["grasp_step"],
-         arrays["encoding"], arrays["goal"], arrays["phase"]], buffers, strict=True))  # fmt: skip
+         arrays["goal"], arrays["phase"]], buffers, strict=True))  # fmt: skip
+
+
+def test_the_encodings_are_views_of_the_dimension_major_keys_and_leave_as_row_major_copies():
+    start = Field("ball_start", (2,))
+    history = History(3, 1, 4, outcome_fields=Arm2Balls.outcome_fields, phases=PHASES, context_fields=(start,),
+                      context_dim=2)  # fmt: skip
+    assert history.keys.shape == (6, 3) and history.keys.flags.c_contiguous
+    with_context = Outcome({**outcome(3).arrays, "ball_start": np.zeros((3, 2))})
+    history.record(np.zeros((3, 1)), with_context, None, phase="bootstrap", context_code=np.array([7.0, 8.0]))
+    history.encoding[:] = np.arange(12.0).reshape(3, 4)
+    np.testing.assert_array_equal(history.keys[:2], [[7, 7, 7], [8, 8, 8]])  # context dimensions first
+    np.testing.assert_array_equal(history.keys[2:], np.arange(12.0).reshape(3, 4).T)
+    arrays = history.arrays()  # full: a dimension-major slice would be Fortran-ordered, and np.save says so
+    for name in ("encoding", "context_encoding"):
+        assert arrays[name].flags.c_contiguous and not np.shares_memory(arrays[name], history.keys)
+    np.testing.assert_array_equal(arrays["encoding"], np.arange(12.0).reshape(3, 4))
 
 
 def test_outcome_returns_copies_of_the_recorded_rows(history):

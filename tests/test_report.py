@@ -125,7 +125,7 @@ def test_bad_claims_files(tmp_path, text, message):
 def write_campaign(tmp_path, finals, name="sim", controller="dmp", numerics=None):
     """A campaign's results file and Welch table; returns the (results, stats) pair build_report takes."""
     results = results_with(finals)
-    results["campaign"], results["controllers"] = name, [controller]
+    results["campaign"], results["variants"] = name, [controller]
     if numerics is not None:
         results["campaign_numerics"] = numerics
     results["groups"] = {controller: results["groups"]["dmp"]}

@@ -33,7 +33,7 @@ def campaign(tmp_path_factory):
 
 def test_aggregate_gathers_every_run_in_order(campaign, tmp_path):
     results = aggregate(campaign / MANIFEST_FILE)
-    assert results["controllers"] == ["dmp"] and results["algorithms"] == ["rpe", "rge-efr"]
+    assert results["variants"] == ["dmp"] and results["algorithms"] == ["rpe", "rge-efr"]
     assert results["campaign"] == "r" and results["grid"] == 30
     entry = results["groups"]["dmp"]["rge-efr"]
     assert entry["seeds"] == [0, 1, 2] and entry["settings"]["bootstrap"] == 100

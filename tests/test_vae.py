@@ -8,10 +8,10 @@ import torch
 from torch import nn
 
 from imgep import vae
-from imgep.datasets import uniform_dataset
 from imgep.diagnostics import reconstruction_quality
 from imgep.envs import Arm2Balls
-from imgep.formats.dataset import fingerprint_images
+from imgep.envs.arm2balls import uniform_dataset
+from imgep.fileio import fingerprint_images
 from imgep.vae import Architecture, TrainedVAE, VAEConfig
 
 N_TRAIN, EPOCHS = 1024, 10  # 80 steps: enough for the ball (about 10 s on 2 cores)
@@ -41,7 +41,7 @@ def trained(images, epochs_seen) -> TrainedVAE:
 
 def untrained(latents: int = 10, seed: int = 0) -> TrainedVAE:
     config = VAEConfig(latents=latents)
-    return TrainedVAE(vae.build_network(config.network(), torch.Generator().manual_seed(seed)), config, {})
+    return TrainedVAE(vae.build_network(config.network(), torch.Generator().manual_seed(seed)), config, {}, kind="vae")
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -227,6 +227,24 @@ def test_same_seed_same_weights_and_global_state_restored(images):
     assert torch.get_num_threads() == threads
     assert torch.are_deterministic_algorithms_enabled() == deterministic
     assert torch.equal(torch.random.get_rng_state(), rng_state)
+
+
+def test_training_records_the_kind_of_its_config_or_the_one_given_and_not_in_the_weights(images):
+    assert vae.config_kind(VAEConfig()) == "vae" and vae.config_kind(vae.preset("vae")) == "vae"
+    assert vae.config_kind(vae.preset("betavae")) == "betavae"
+    assert vae.config_kind(VAEConfig(beta=2.0)) == vae.config_kind(VAEConfig(capacity_max=5.0)) == "betavae"
+    few = images[:32]
+    beta = vae.train_vae(few, vae.preset("betavae", epochs=1, batch_size=32, threads=1), seed=0)
+    plain = vae.train_vae(few, VAEConfig(epochs=1, batch_size=32, threads=1), seed=0)
+    told = vae.train_vae(few, VAEConfig(epochs=1, batch_size=32, threads=1), seed=0, kind="betavae")
+    assert (beta.kind, plain.kind, told.kind) == ("betavae", "vae", "betavae")
+    assert (beta.describe()["kind"], plain.describe()["kind"], told.describe()["kind"]) == ("betavae", "vae", "betavae")
+    losses = [[e["loss"] for e in m.training["history"]] for m in (told, plain)]
+    assert told.fingerprint == plain.fingerprint and losses[0] == losses[1]  # the kind is a record, not a setting
+    with pytest.raises(ValueError, match=r"model kind must be one of \['vae', 'betavae'\], got 'gan'"):
+        vae.train_vae(few, VAEConfig(epochs=1), seed=0, kind="gan")
+    with pytest.raises(ValueError, match="model kind must be one of"):
+        TrainedVAE(plain.network, plain.config, {}, kind="beta")
 
 
 def test_bfloat16_training_is_deterministic_and_differs_from_float32(images):

@@ -4,15 +4,18 @@ benchmarks and figures all read them here."""
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
 
 from imgep.errors import ImgepError, SettingError
 
 if TYPE_CHECKING:  # the facts import nothing else: figures and reports read labels without loading the engine
-    from imgep.envs.base import Environment
+    from imgep.contract import Environment
     from imgep.explorer import ExploreConfig
     from imgep.goalspaces import GoalSpace
+    from imgep.vae import TrainedVAE, VAEConfig
 
 
 @dataclass(frozen=True)
@@ -20,7 +23,7 @@ class Algorithm:
     name: str
     label: str  # in figures and tables
     description: str
-    goal_space: str | None  # None (RPE), "efr", "vae" (trained before) or "online" (trained on own bootstrap)
+    goal_space: str | None  # None (RPE) or a family of GOAL_SPACES: "efr", "vae" (trained before) or "online"
     modular: bool = False
     bootstrap: int = 100  # the authors' bootstrap for this family (spec section 3.1; Online: 2000)
     model: str | None = None  # the trained model a "vae" algorithm explores with: "vae" or "betavae"
@@ -41,7 +44,7 @@ class Algorithm:
 # in all, past the 1,300 to 2,500 steps after which the pre-trained VAE draws both objects): a whole 10,000-episode
 # Online run then takes under 2 minutes on one core; the pre-trained VAE gets 25 epochs of 10,000 (7,825 steps).
 ONLINE_EPOCHS = 40
-MODEL_KINDS = ("vae", "betavae")
+MODEL_KINDS = ("vae", "betavae")  # the kinds of trained model: imgep.vae's presets; a model records its kind
 
 ALGORITHMS = {
     a.name: a
@@ -76,44 +79,147 @@ def get_algorithm(name: str) -> Algorithm:
     return replace(algo, name=name, label=f"{algo.label} ({tag})", model=f"{algo.model}@{tag}")
 
 
-def model_kind(model) -> str:
-    """The kind of goal space a model is for: "betavae" when trained with β > 1 or a capacity, else "vae"."""
-    return "betavae" if model.config.beta > 1 or model.config.capacity_max > 0 else "vae"
+class ModelFlagError(ImgepError):
+    """A command line's model flag (``--vae FILE``) that does not fit its ``--algo``. The message is the whole line
+    the command line prints, "FLAG VALUE: REASON", starting with the flag at fault: the command line adds nothing."""
+
+    def __init__(self, flag: str, value: object, reason: str) -> None:
+        super().__init__(f"{flag} {value}: {reason}")
+        self.flag, self.value, self.reason = flag, value, reason
+
+
+def check_model_flag(algo_name: str, given: str | os.PathLike | None) -> None:
+    """Raise ModelFlagError when the model file ``given`` for ``--vae`` does not fit algorithm ``algo_name``: a model
+    algorithm given none, a model-free one given one, or a file that does not exist."""
+    algo = get_algorithm(algo_name)
+    if algo.model is not None and given is None:
+        raise ModelFlagError("--algo", algo_name, "needs a trained model, --vae FILE")
+    if given is None:
+        return
+    if algo.model is None:
+        raise ModelFlagError("--vae", given, f"--algo {algo_name} does not use a trained model")
+    if not Path(given).is_file():
+        raise ModelFlagError("--vae", given, "no such model file")
 
 
 def build_goal_space(
     name: str,
     env: Environment,
     *,
-    model=None,
-    train_config=None,
+    model: TrainedVAE | None = None,
+    train_config: VAEConfig | None = None,
     sampler: str = "normal",
     bound: float = 2.5,
 ) -> GoalSpace | None:
-    """The goal space algorithm ``name`` explores in (None for RPE).
+    """The goal space algorithm ``name`` explores in (None for RPE), built by its family's factory in
+    ``GOAL_SPACES``.
 
     ``model`` is the trained VAE the "vae" algorithms need; ``train_config`` the VAE settings "rge-online" trains
-    with on its bootstrap (default: the online preset of ``imgep.vae``).
+    with on its bootstrap (default: the online preset of ``imgep.vae``). A SettingError names the setting at fault:
+    "algo" for an environment without observations to learn from, "model" for a missing or wrong-kind model.
     """
-    from imgep.goalspaces import EngineeredGoalSpace, LearnedGoalSpace
-
     algo = get_algorithm(name)
     if algo.goal_space is None:
         return None
-    if algo.goal_space == "efr":
-        return EngineeredGoalSpace(env, modular=algo.modular)
-    if env.observation_shape is None:
-        raise SettingError("algo", name, f"environment {env.name} has no observations to learn a goal space from")
-    if algo.goal_space == "online":
-        if train_config is None:
-            from imgep.vae import preset
+    factory = GOAL_SPACES[algo.goal_space]
+    return factory(algo, env, model=model, train_config=train_config, sampler=sampler, bound=bound)
 
-            train_config = preset("vae", epochs=ONLINE_EPOCHS)
-        return LearnedGoalSpace(env, None, sampler=sampler, bound=bound, train_config=train_config, name="vae-online")
-    if model is None:
-        raise SettingError("model", None, f"{name} explores in a trained {algo.model}'s latent space: give it one")
+
+# ----------------------------------------------------------------------------------------------------------
+# the goal-space families: one factory each, (algorithm, environment, settings) -> goal space
+# ----------------------------------------------------------------------------------------------------------
+class GoalSpaceFactory(Protocol):
+    def __call__(
+        self,
+        algo: Algorithm,
+        env: Environment,
+        *,
+        model: TrainedVAE | None,
+        train_config: VAEConfig | None,
+        sampler: str,
+        bound: float,
+    ) -> GoalSpace:
+        """The goal space ``algo`` explores ``env`` in; a SettingError naming the setting when it cannot."""
+        ...
+
+
+def engineered_goal_space(algo: Algorithm, env: Environment, *, model, train_config, sampler, bound) -> GoalSpace:
+    """RGE-EFR / MGE-EFR: the environment's engineered outcome fields, flat or one module each; no model."""
+    from imgep.goalspaces import EngineeredGoalSpace
+
+    return EngineeredGoalSpace(env, modular=algo.modular)
+
+
+def pretrained_goal_space(algo: Algorithm, env: Environment, *, model, train_config, sampler, bound) -> GoalSpace:
+    """The latents of a model trained before exploration, which must be of the kind ``algo.model`` names."""
+    from imgep.goalspaces import LearnedGoalSpace
+
+    _require_observations(algo, env)
     kind = algo.model.partition("@")[0]
-    if model_kind(model) != kind:
-        wanted = "a β-VAE (beta > 1 or a capacity)" if kind == "betavae" else "a plain VAE (beta 1, no capacity)"
-        raise SettingError("model", model.fingerprint[:12], f"{name} needs {wanted}; it has beta {model.config.beta}")
+    if model is None:
+        raise SettingError("model", None, f"{algo.name} explores in a trained {algo.model}'s latent space: give it one")
+    if model.kind != kind:
+        raise SettingError("model", model.fingerprint[:12], f"{algo.name} needs {_KIND_NAMES[kind]} (kind {kind!r}); "
+                           f"this model's kind is {model.kind!r} (beta {model.config.beta})")  # fmt: skip
     return LearnedGoalSpace(env, model, modular=algo.modular, sampler=sampler, bound=bound, name=kind)
+
+
+def online_goal_space(algo: Algorithm, env: Environment, *, model, train_config, sampler, bound) -> GoalSpace:
+    """RGE-Online: a VAE trained on the run's own bootstrap with ``train_config`` (default: the 'vae' preset for
+    ``ONLINE_EPOCHS`` epochs); a ``model`` given is not used."""
+    from imgep.goalspaces import LearnedGoalSpace
+
+    _require_observations(algo, env)
+    if train_config is None:
+        from imgep.vae import preset
+
+        train_config = preset("vae", epochs=ONLINE_EPOCHS)
+    return LearnedGoalSpace(env, None, sampler=sampler, bound=bound, train_config=train_config, name="vae-online")
+
+
+# Algorithm.goal_space names one of these; a new family of goal space is one entry
+GOAL_SPACES: dict[str, GoalSpaceFactory] = {
+    "efr": engineered_goal_space,
+    "vae": pretrained_goal_space,
+    "online": online_goal_space,
+}
+_KIND_NAMES = {"vae": "a plain VAE", "betavae": "a β-VAE"}
+
+
+def _require_observations(algo: Algorithm, env: Environment) -> None:
+    if env.observation_shape is None:
+        raise SettingError("algo", algo.name, f"environment {env.name} has no observations to learn a goal space from")
+
+
+# The robot experiment (paper section 3.2; spec reference-experiments section 3.2): per-episode schedule, contextual
+# nearest neighbour, 10 % random episodes, 20 % exploitation, σ = 0.4; 100 random episodes first, 2,000 for
+# RGE-Online (``--bootstrap 1000`` gives the Discussion's "first thousand examples").
+ROBOT_ALGORITHMS = ("rpe", "rge-efr", "rge-vae", "rge-online")
+ROBOT_EXPLORE = {
+    "schedule": "episode",
+    "contextual": True,
+    "noise": 0.4,  # the authors' sigma_explo_ratio 0.2 of the [-1, 1] range
+    "interest_window": 200,
+    "interest_init": 0.0,  # so the first goal-directed episode of a module exploits, as in the authors' code
+    "random_episodes": 0.1,
+    "exploit_probability": 0.2,
+    "chunk": 1,  # one episode per proposal: each is logged, with its encoding, before the next starts
+}
+ROBOT_BOOTSTRAP = {"rge-online": 2000}  # random episodes first; 100 for the others (n_motor_babbling)
+# Epochs of the robot's Online VAE on its 2,000 bootstrap images: 1,260 steps of 32 (the robot VAE pre-trained on
+# the robot dataset redraws the ball after 1,500 steps on 4,000 images); 8 such runs fit `make robot-logs`' budget.
+ROBOT_ONLINE_EPOCHS = 20
+
+
+def robot_explore_config(algo: str, episodes: int, **settings):
+    """The ExploreConfig of a robot run: ``ROBOT_EXPLORE`` and the robot bootstrap, overridden by ``settings``."""
+    settings = {**ROBOT_EXPLORE, **settings}
+    settings.setdefault("bootstrap", min(ROBOT_BOOTSTRAP.get(algo, 100), episodes))
+    return get_algorithm(algo).explore_config(episodes, **settings)
+
+
+def robot_train_config(**overrides):
+    """The VAE recipe for the robot's goal spaces: the 'vae' preset on the robot network (darlacnn), one thread."""
+    from imgep.vae import preset
+
+    return preset("vae", **{"epochs": ROBOT_ONLINE_EPOCHS, "architecture": "darlacnn", "threads": 1, **overrides})

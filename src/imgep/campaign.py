@@ -1,26 +1,32 @@
 """Campaign specs: which runs a campaign holds, read from a small TOML file and checked before anything runs.
 
-A spec names the environment, the algorithms, controllers, seeds, the budget and the settings shared by every run,
-with optional per-algorithm settings::
+A spec names the environment, the algorithms, seeds, the budget and the settings shared by every run, with
+optional per-algorithm settings and an optional sweep of one setting::
 
     name = "paper"
+    env = "arm2balls"               # any registered environment
     episodes = 10000
     seeds = 20                      # seeds 0..19, or a list such as [0, 3, 7]
-    controllers = ["dmp"]
     algorithms = ["rpe", "rge-efr", "rge-vae", "rge-online"]
     threads = 1                     # torch threads per run, fixed so every executor computes the same floats
 
     [models]                        # trained goal-space models, relative to the campaign's data folder
     vae = "models/vae.npz"
 
-    [settings]                      # ExploreConfig / Arm2BallsConfig fields, goal_sampler, goal_bound
+    [settings]                      # the environment's constants (its Config), ExploreConfig fields, goal_sampler,
+    controller = "dmp"              # goal_bound: Arm-2-Balls' controller is one of its constants like any other
     noise = 0.05
+
+    [sweep]                         # optional: one setting, a variant of the campaign per value
+    controller = ["dmp", "rbf"]
 
     [algorithm.rge-online]
     online_epochs = 30
     seeds = 5                       # this algorithm's own seeds (a count or a list), e.g. for a costly extra
 
 Each run becomes a :class:`RunTask`, a plain JSON-able description that a local process or a Dask worker executes.
+Runs are grouped by variant: the swept value, or without a sweep the environment's own ``variant`` label (Arm-2-Balls:
+its controller; an environment without one: its name); they live under ``ROOT/runs/VARIANT/ALGO/seedNN``.
 """
 
 from __future__ import annotations
@@ -30,27 +36,16 @@ import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from imgep import envs
 from imgep.algorithms import MODEL_KINDS, ONLINE_EPOCHS, get_algorithm
-from imgep.envs import ENVIRONMENTS
 from imgep.errors import ImgepError
 from imgep.explorer import ExploreConfig
 from imgep.fileio import read_document
-from imgep.primitives import CONTROLLERS
 
-TOP_KEYS = {"name", "env", "episodes", "seeds", "controllers", "algorithms", "threads", "models", "settings",
-            "algorithm", "description"}  # fmt: skip
+TOP_KEYS = {"name", "env", "episodes", "seeds", "algorithms", "threads", "models", "settings", "sweep", "algorithm",
+            "description"}  # fmt: skip
 RUN_SETTINGS = {"goal_sampler", "goal_bound", "online_epochs"}
 EXPLORE_SETTINGS = {f.name for f in fields(ExploreConfig)} - {"episodes"}
-NO_CONTROLLER = "default"  # the controller label of runs in an environment without a choice of controller
-
-
-def env_settings(env: str) -> set[str]:
-    """The constants of environment ``env`` a spec may set (its controller is the ``controllers`` key)."""
-    return {f.name for f in fields(ENVIRONMENTS[env].Config)} - {"controller"}
-
-
-def has_controller(env: str) -> bool:
-    return "controller" in {f.name for f in fields(ENVIRONMENTS[env].Config)}
 
 
 class CampaignSpecError(ImgepError):
@@ -63,7 +58,7 @@ class RunTask:
 
     campaign: str
     algo: str
-    controller: str
+    variant: str  # the group its results go to: the swept value, or the environment's variant label
     seed: int
     out: str  # the run folder
     env_name: str
@@ -78,7 +73,7 @@ class RunTask:
 
     @property
     def label(self) -> str:
-        return f"{self.controller}/{self.algo}/seed{self.seed:02d}"
+        return f"{self.variant}/{self.algo}/seed{self.seed:02d}"
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -91,7 +86,6 @@ class CampaignSpec:
     env: str
     episodes: int
     seeds: tuple[int, ...]
-    controllers: tuple[str, ...]
     algorithms: tuple[str, ...]
     threads: int
     models: dict[str, str]
@@ -99,6 +93,7 @@ class CampaignSpec:
     per_algorithm: dict[str, dict] = field(default_factory=dict)
     description: str = ""
     algorithm_seeds: dict[str, tuple[int, ...]] = field(default_factory=dict)
+    sweep: tuple[str, tuple] | None = None  # (setting, its values): one variant of the campaign per value
 
     def seeds_of(self, algo: str) -> tuple[int, ...]:
         """The seeds ``algo`` runs with: its own ``seeds`` under [algorithm.ALGO], else the campaign's."""
@@ -124,20 +119,15 @@ def parse_spec(raw: dict, path: Path) -> CampaignSpec:
             raise fail(f"missing key {key!r}")
     name = _string(raw["name"], "name", fail)
     env = _string(raw.get("env", "arm2balls"), "env", fail)
-    if env not in ENVIRONMENTS:
-        raise fail(f"env {env!r} is unknown; known: {', '.join(sorted(ENVIRONMENTS))}")
+    if env not in envs.REGISTRY:
+        raise fail(f"env {env!r} is unknown; known: {', '.join(envs.names())}")
     episodes = _positive(raw["episodes"], "episodes", fail)
     seeds = _seeds(raw["seeds"], fail)
-    if has_controller(env):
-        controllers = _names(raw.get("controllers", ["dmp"]), "controllers", CONTROLLERS, fail)
-    elif "controllers" in raw:
-        raise fail(f"controllers: environment {env} has no choice of controller")
-    else:
-        controllers = (NO_CONTROLLER,)
     algorithms = _algorithms(raw["algorithms"], fail)
     threads = _positive(raw.get("threads", 1), "threads", fail)
     models = _models(raw.get("models", {}), algorithms, fail)
     settings = _settings(raw.get("settings", {}), "[settings]", env, fail)
+    sweep = _sweep(raw.get("sweep"), env, fail)
     per_algorithm = raw.get("algorithm", {})
     if not isinstance(per_algorithm, dict):
         raise fail("[algorithm] must be a table of per-algorithm tables")
@@ -149,14 +139,20 @@ def parse_spec(raw: dict, path: Path) -> CampaignSpec:
             table = dict(table)
             algorithm_seeds[algo] = _seeds(table.pop("seeds"), lambda m, a=algo: fail(f"[algorithm.{a}] {m}"))
         per_algorithm[algo] = _settings(table, f"[algorithm.{algo}]", env, fail)
-    spec = CampaignSpec(path, name, env, episodes, seeds, controllers, algorithms, threads, models, settings,
-                        per_algorithm, str(raw.get("description", "")), algorithm_seeds)  # fmt: skip
+    spec = CampaignSpec(path, name, env, episodes, seeds, algorithms, threads, models, settings, per_algorithm,
+                        str(raw.get("description", "")), algorithm_seeds, sweep)  # fmt: skip
     for algo in algorithms:  # build every config once now, so a bad value fails before any run starts
-        try:
-            _configs(spec, algo, controllers[0])
-        except (TypeError, ValueError) as exc:
-            raise fail(f"settings for {algo}: {exc}") from None
+        for value in variants(spec):
+            try:
+                _configs(spec, algo, value)
+            except (TypeError, ValueError) as exc:
+                raise fail(f"settings for {algo}: {exc}") from None
     return spec
+
+
+def variants(spec: CampaignSpec) -> tuple:
+    """The swept setting's values, or (None,) for a campaign without a sweep."""
+    return spec.sweep[1] if spec.sweep else (None,)
 
 
 def _string(value: object, key: str, fail) -> str:
@@ -217,24 +213,40 @@ def _models(value: object, algorithms: tuple[str, ...], fail) -> dict[str, str]:
     return dict(value)
 
 
+def _sweep(value: object, env: str, fail) -> tuple[str, tuple] | None:
+    """[sweep]: one setting and the list of its values (distinct scalars), or None."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or len(value) != 1:
+        raise fail("[sweep] must be a table of one setting and its list of values")
+    (key, values), known = next(iter(value.items())), envs.settings(env) | EXPLORE_SETTINGS | RUN_SETTINGS
+    if key not in known:
+        raise fail(f"[sweep]: unknown key {key!r}; known: {', '.join(sorted(known))}")
+    scalar = lambda v: isinstance(v, bool | int | float | str)  # noqa: E731
+    if not isinstance(values, list) or not values or not all(map(scalar, values)) or len(set(values)) < len(values):
+        raise fail(f"[sweep] {key} must be a non-empty list of distinct values, got {values!r}")
+    return key, tuple(values)
+
+
 def _settings(value: object, where: str, env: str, fail) -> dict:
     if not isinstance(value, dict):
         raise fail(f"{where} must be a table")
-    known = env_settings(env) | EXPLORE_SETTINGS | RUN_SETTINGS
+    known = envs.settings(env) | EXPLORE_SETTINGS | RUN_SETTINGS
     for key in value:
         if key not in known:
             raise fail(f"{where}: unknown key {key!r}; known: {', '.join(sorted(known))}")
     return dict(value)
 
 
-def _configs(spec: CampaignSpec, algo: str, controller: str) -> tuple[dict, ExploreConfig, dict]:
-    """The resolved environment constants and explore config of one run, and its run-level settings."""
+def _configs(spec: CampaignSpec, algo: str, value: object = None) -> tuple[dict, ExploreConfig, dict]:
+    """The resolved environment constants and explore config of one run (of the sweep's ``value``), and its
+    run-level settings."""
     merged = {**spec.settings, **spec.per_algorithm.get(algo, {})}
+    if spec.sweep:
+        merged[spec.sweep[0]] = value
     algorithm = get_algorithm(algo)
-    env = {k: v for k, v in merged.items() if k in env_settings(spec.env)}
-    if has_controller(spec.env):
-        env["controller"] = controller
-    env = asdict(ENVIRONMENTS[spec.env].Config(**env))  # checks every constant now
+    names = envs.settings(spec.env)
+    env = asdict(envs.environment_class(spec.env).Config(**{k: v for k, v in merged.items() if k in names}))
     explore = algorithm.explore_config(spec.episodes, **{k: v for k, v in merged.items() if k in EXPLORE_SETTINGS})
     run = {k: v for k, v in merged.items() if k in RUN_SETTINGS}
     if algorithm.goal_space == "online":
@@ -256,17 +268,18 @@ def model_for(spec: CampaignSpec, algo: str) -> str | None:
 
 
 def plan(spec: CampaignSpec, root: Path, fingerprints: dict[str, str] | None = None) -> list[RunTask]:
-    """Every run of the campaign, in a fixed order (controller, algorithm, seed); runs live under root/runs."""
+    """Every run of the campaign, in a fixed order (variant, algorithm, seed); runs live under root/runs."""
     fingerprints = fingerprints or {}
     tasks = []
-    for controller in spec.controllers:
+    for value in variants(spec):
         for algo in spec.algorithms:
-            env, explore, run = _configs(spec, algo, controller)
+            env, explore, run = _configs(spec, algo, value)
+            variant = str(value) if spec.sweep else envs.make_env(spec.env, env).variant
             model = model_for(spec, algo)
             model_path = resolve(root, model) if model else None
             for seed in spec.seeds_of(algo):
-                out = Path(root) / "runs" / controller / algo / f"seed{seed:02d}"
-                tasks.append(RunTask(spec.name, algo, controller, seed, str(out), spec.env, env, asdict(explore),
+                out = Path(root) / "runs" / variant / algo / f"seed{seed:02d}"
+                tasks.append(RunTask(spec.name, algo, variant, seed, str(out), spec.env, env, asdict(explore),
                                      model_path=model_path, model_fingerprint=fingerprints.get(model_path),
                                      threads=spec.threads, **run))  # fmt: skip
     return tasks

@@ -9,90 +9,34 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import os
 import sys
 from dataclasses import fields, replace
 from pathlib import Path
 
-import numpy as np
-
-from imgep import cli_robot
+from imgep import cli_robot, envs
 from imgep.algorithms import ALGORITHMS, get_algorithm
-from imgep.envs import ENVIRONMENTS
+from imgep.cli_args import (
+    EXIT_USAGE,
+    Parser,
+    UsageError,
+    add_setting_flags,
+    given,
+    int_arg,
+    model_arg,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+    progress_bar,
+    refuse_existing,  # fmt: skip
+    setting_flag,
+)
+from imgep.contract import Environment
 from imgep.errors import ImgepError, SettingError
 from imgep.explorer import ExploreConfig
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
 
 ARCHITECTURES = ("cnn", "darlacnn")  # imgep.vae's, named here so that parsing does not import torch
-
-EXIT_USAGE = 2
-
-
-class UsageError(ImgepError):
-    """Bad input caught by the command line itself: reported as one line, exit status 2."""
-
-
-class Parser(argparse.ArgumentParser):
-    """argparse, but errors are one line (no usage dump) and leave through UsageError."""
-
-    def error(self, message: str) -> None:
-        raise UsageError(f"{self.prog}: {message}")
-
-
-def bool_arg(text: str) -> bool:
-    if text.lower() in ("yes", "true", "1"):
-        return True
-    if text.lower() in ("no", "false", "0"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected yes or no, got {text!r}")
-
-
-def number_arg(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not np.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
-    return value
-
-
-def positive_int(text: str) -> int:
-    value = int_arg(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
-
-
-def non_negative_int(text: str) -> int:
-    value = int_arg(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
-
-
-def int_arg(text: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-
-
-def non_negative_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not np.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number >= 0, got {text!r}")
-    return value
-
-
-def positive_float(text: str) -> float:
-    value = non_negative_float(text)
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return value
 
 
 def build_parser() -> Parser:
@@ -100,7 +44,7 @@ def build_parser() -> Parser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
 
     ex = sub.add_parser("explore", help="run one exploration and write OUT/history.npz and OUT/run.json")
-    ex.add_argument("--env", choices=sorted(ENVIRONMENTS), default="arm2balls")
+    ex.add_argument("--env", choices=envs.names(), default="arm2balls")
     ex.add_argument("--algo", choices=list(ALGORITHMS), required=True)
     ex.add_argument("--episodes", type=positive_int, default=10_000, help="whole budget, bootstrap included")
     ex.add_argument("--vae", type=Path, help="trained model file for rge-vae, rge-betavae, mge-betavae")
@@ -111,16 +55,16 @@ def build_parser() -> Parser:
     ex.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
     ex.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     add_setting_flags(ex.add_argument_group("explorer settings (default: the authors' campaign values)"),
-                      [ExploreConfig], skip={"episodes"}, help=EXPLORE_HELP)  # fmt: skip
+                      [ExploreConfig], skip={"episodes"})  # fmt: skip
     add_setting_flags(ex.add_argument_group("environment constants (default: the environment's)"),
-                      [cls.Config for cls in ENVIRONMENTS.values()], skip=set(), help=ENV_HELP)  # fmt: skip
+                      [envs.environment_class(name).Config for name in envs.names()], skip=set())  # fmt: skip
 
     ds = sub.add_parser(
         "dataset",
-        help="images to train a VAE on: arm2balls renders ball and distractor uniform in "
-        "[-1, 1]^4, ergojr-sim collects the context and outcome images of random episodes",
+        help="images to train a VAE on, made by the environment (arm2balls renders ball "
+        "and distractor uniform in [-1, 1]^4, ergojr-sim collects the images of random episodes)",
     )
-    ds.add_argument("--env", choices=sorted(ENVIRONMENTS), default="arm2balls")
+    ds.add_argument("--env", choices=envs.names(), default="arm2balls")
     ds.add_argument("--n", type=positive_int, default=10_000, help="number of images (default: 10000)")
     ds.add_argument("--seed", type=int_arg, default=0)
     ds.add_argument("--out", type=Path, required=True, help="dataset file to write (.npz)")
@@ -198,7 +142,7 @@ def build_parser() -> Parser:
     rp.add_argument("--figures", type=Path, required=True, help="the folder holding this build's figures")
     rp.add_argument("--out", type=Path, required=True, help="report file to write (.md)")
 
-    cli_robot.add_parsers(sub, sys.modules[__name__])
+    cli_robot.add_parsers(sub)
 
     cov = sub.add_parser("coverage", help="print the coverage curve of a run folder")
     cov.add_argument("run", type=Path, help="run folder (holding history.npz)")
@@ -207,81 +151,16 @@ def build_parser() -> Parser:
     return parser
 
 
-EXPLORE_HELP = {
-    "bootstrap": "random episodes first (default: 100 EFR, 400 VAE, 2000 Online; RPE: all)",
-    "noise": "σ of the perturbation, in parameter units",
-    "n_explore": "block schedule: noisy episodes per goal",
-    "n_exploit": "block schedule: greedy episodes per goal",
-    "module_epsilon": "probability of a uniform module choice",
-    "interest_window": "EMA window of the learning-progress interest",
-    "interest_init": "initial interest of every module",
-    "competence_max": "competence is -min(distance, this)",
-    "chunk": "random episodes proposed at once",
-    "schedule": "block (simulation) or episode (robot)",
-    "random_episodes": "episode schedule: probability of a random episode",
-    "exploit_probability": "episode schedule: probability of an exploit episode",
-    "contextual": "episode schedule: nearest neighbour on [context, outcome]",
-}
-ENV_HELP = {
-    "object_size": "grasp radius",
-    "distractor_noise": "σ of the distractor's random-walk step",
-    "distractor_bound": "the distractor's walk is clipped to ±this",
-    "n_steps": "steps per episode",
-    "controller": "motion primitive: dmp or rbf",
-    "ball_render_radius": "drawn ball radius",
-    "distractor_render_radius": "drawn distractor radius",
-    "random_start": "the ball starts uniformly in [-0.9, 0.9]² each episode",
-}
-
-
-def add_setting_flags(group, configs: list[type], *, skip: set[str], help: dict[str, str]) -> None:
-    """One flag per scalar field of the ``configs`` dataclasses (``--n-explore`` for ``n_explore``), default None:
-    the value is checked by the config itself, and only the flags given are passed on."""
-    seen = set()
-    for config in configs:
-        for f in fields(config):
-            if f.name in skip or f.name in seen or not isinstance(f.default, (bool, int, float, str)):
-                continue
-            seen.add(f.name)
-            default = {True: "yes", False: "no"}.get(f.default, f.default) if isinstance(f.default, bool) else f.default
-            flag, shown = "--" + f.name.replace("_", "-"), f"default: {default}"
-            text = help.get(f.name, shown) if "default" in help.get(f.name, "") else f"{help.get(f.name, '')} ({shown})"
-            if isinstance(f.default, bool):
-                group.add_argument(flag, dest=f.name, type=bool_arg, metavar="{yes,no}", help=text)
-            else:
-                kind = {int: int_arg, float: number_arg, str: str}[type(f.default)]
-                metavar = {int: "N", float: "X", str: "NAME"}[type(f.default)]
-                group.add_argument(flag, dest=f.name, type=kind, metavar=metavar, help=text)
-
-
-def setting_flag(error: SettingError) -> UsageError:
-    """A library SettingError as the command line says it: the setting becomes its flag."""
-    value = repr(error.value) if isinstance(error.value, str) else error.value
-    return UsageError(f"--{error.setting.replace('_', '-')} {value}: {error.reason}")
-
-
-def given(args: argparse.Namespace, config: type, skip: set[str] = frozenset()) -> dict:
-    """The flags given (not None) among ``config``'s fields."""
-    return {f.name: getattr(args, f.name) for f in fields(config)
-            if f.name not in skip and getattr(args, f.name, None) is not None}  # fmt: skip
-
-
 def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
     """The environment's constants and the explore config; a bad value becomes a UsageError naming its flag."""
     algorithm = get_algorithm(args.algo)
-    env_cls = ENVIRONMENTS[args.env]
-    env_names = {f.name for f in fields(env_cls.Config)}
+    env_cls = envs.environment_class(args.env)
+    env_names = envs.settings(args.env)
     explorer_names = {f.name for f in fields(ExploreConfig)}  # a flag both configs have is the explorer's
-    all_env = {f.name for cls in ENVIRONMENTS.values() for f in fields(cls.Config)} - explorer_names
+    all_env = set().union(*map(envs.settings, envs.names())) - explorer_names
     foreign = sorted(n for n in all_env - env_names if getattr(args, n, None) is not None)
     if foreign:
         raise UsageError(f"--{foreign[0].replace('_', '-')}: not a constant of environment {args.env}")
-    if algorithm.goal_space == "vae" and args.vae is None:
-        raise UsageError(f"--algo {args.algo}: needs a trained model, --vae FILE")
-    if algorithm.goal_space != "vae" and args.vae is not None:
-        raise UsageError(f"--vae {args.vae}: --algo {args.algo} does not use a trained model")
-    if args.vae is not None and not args.vae.is_file():
-        raise UsageError(f"--vae {args.vae}: no such model file")
     try:
         env_config = dataclasses.asdict(env_cls.Config(**given(args, env_cls.Config)))
         explore = algorithm.explore_config(args.episodes, **given(args, ExploreConfig, {"episodes"}))
@@ -292,14 +171,13 @@ def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
 
 def cmd_explore(args: argparse.Namespace) -> int:
     from imgep.algorithms import build_goal_space
-    from imgep.envs import make_env
     from imgep.formats.run import OutputFolderError, prepare_output
     from imgep.runner import run_exploration
 
     env_config, explore_config = configs_from_args(args)
-    model = load_model_arg(args.vae)
+    model = model_arg(args.algo, args.vae)
     try:  # refuse a model of the wrong kind before anything is written
-        build_goal_space(args.algo, make_env(args.env, env_config), model=model, sampler=args.goal_sampler)
+        build_goal_space(args.algo, envs.make_env(args.env, env_config), model=model, sampler=args.goal_sampler)
     except SettingError as exc:
         raise UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else setting_flag(exc) from None
     try:
@@ -330,60 +208,14 @@ def cmd_explore(args: argparse.Namespace) -> int:
     return 0
 
 
-class progress_bar:
-    """A tqdm bar on a terminal (stderr), nothing otherwise; yields a callback taking the episodes done."""
-
-    unit = "ep"
-
-    def __init__(self, total: int, enabled: bool = True) -> None:
-        self.total, self.enabled = total, enabled and sys.stderr.isatty()
-        self.bar = None
-
-    def __enter__(self):
-        if not self.enabled:
-            return None
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=self.total, unit=self.unit, file=sys.stderr, leave=False)
-        return lambda done: self.bar.update(done - self.bar.n)
-
-    def __exit__(self, *exc) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-def load_model_arg(path: Path | None):
-    """The trained model named by --vae, or None; a bad file becomes a UsageError naming it."""
-    if path is None:
-        return None
-    from imgep.formats.model import ModelFormatError, load_vae
-
-    try:
-        return load_vae(path)
-    except ModelFormatError as exc:
-        raise UsageError(f"--vae {exc}") from None
-
-
-def refuse_existing(path: Path, overwrite: bool, flag: str = "--out") -> None:
-    """Check a single output file can be written: not there (or --overwrite), and its folder creatable."""
-    if path.exists() and (path.is_dir() or not overwrite):
-        raise UsageError(f"{flag} {path}: already exists (pass --overwrite to replace it)")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from None
-    if not os.access(path.parent, os.W_OK):
-        raise UsageError(f"{flag} {path}: cannot write there (folder not writable)")
-
-
 def cmd_dataset(args: argparse.Namespace) -> int:
-    from imgep.datasets import write_robot_dataset, write_uniform_dataset
+    from imgep.datasets import write_dataset
 
-    writers = {"arm2balls": write_uniform_dataset, "ergojr-sim": write_robot_dataset}
-    if args.env not in writers:
-        raise UsageError(f"--env {args.env}: datasets are made for {' and '.join(writers)} only")
+    env = envs.make_env(args.env)
+    if env.observation_shape is None or type(env).observation_dataset is Environment.observation_dataset:
+        raise UsageError(f"--env {args.env}: this environment makes no observation dataset")
     refuse_existing(args.out, args.overwrite)
-    meta = writers[args.env](args.out, ENVIRONMENTS[args.env](), args.n, args.seed)
+    meta = write_dataset(args.out, env, args.n, args.seed)
     print(f"{args.n} observations (seed {args.seed}), fingerprint {meta['fingerprint'][:12]} -> {args.out}")
     return 0
 
@@ -465,9 +297,11 @@ def cmd_coverage(args: argparse.Namespace) -> int:
 
     record, arrays = load_run(args.run)
     points = arrays[record["evaluated"]]
+    low, high = record["coverage"].get("bounds", (-1.0, 1.0))  # the environment's evaluated_bounds
     marks = checkpoints(len(points), args.every)
-    ratios = coverage_curve(points, marks, args.grid)
-    print(f"# coverage of {args.run} ({record['evaluated']}) on a {args.grid}x{args.grid} grid over [-1, 1]^2")
+    ratios = coverage_curve(points, marks, args.grid, low, high)
+    grid = f"{args.grid}x{args.grid} grid over [{low:g}, {high:g}]^2"
+    print(f"# coverage of {args.run} ({record['evaluated']}) on a {grid}")
     print("episodes\tratio")
     for n, r in zip(marks, ratios, strict=True):
         print(f"{n}\t{r:.6f}")
@@ -551,9 +385,7 @@ COMMANDS = {
     "campaign": cmd_campaign,
     "aggregate": cmd_aggregate,
     "coverage": cmd_coverage,
-    "capture": lambda args: cli_robot.cmd_capture(args, sys.modules[__name__]),
-    "robot-archive": lambda args: cli_robot.cmd_robot_archive(args, sys.modules[__name__]),
-    "calibrate": lambda args: cli_robot.cmd_calibrate(args, sys.modules[__name__]),
+    **cli_robot.COMMANDS,
 }
 
 

@@ -1,6 +1,6 @@
 """The robot's commands: ``imgep capture`` (the episode loop into a robot log, simulated or on a real arm),
 ``imgep calibrate`` (the tracker and arena on live frames) and ``imgep robot-archive`` (the
-compact logs that ship in ``robot_logs/``). Registered by ``imgep.cli``; same error conventions."""
+compact logs that ship in ``robot_logs/``). Registered by ``imgep.cli``; same error conventions (``imgep.cli_args``)."""
 
 from __future__ import annotations
 
@@ -10,12 +10,17 @@ from pathlib import Path
 
 import numpy as np
 
+from imgep import cli_args as types
+from imgep.cli_args import UsageError, model_arg, refuse_existing, setting_flag
+
 ROBOTS = ("sim", "ergojr")
 
 
-def add_parsers(sub, types) -> None:
-    """The robot subcommands on ``sub``; ``types`` is imgep.cli (its argument types)."""
-    from imgep.robot.capture import ROBOT_ALGORITHMS
+def add_parsers(sub) -> None:
+    """The robot subcommands on ``sub`` (the command line's subparsers)."""
+    from imgep.algorithms import ROBOT_ALGORITHMS, ROBOT_BOOTSTRAP, ROBOT_EXPLORE, ROBOT_ONLINE_EPOCHS
+    from imgep.envs.ergojr.real import ErgoJrHardwareConfig
+    from imgep.hardware.ergojr import ErgoJrLimits
 
     cp = sub.add_parser("capture", help="run the robot episode loop and write a robot log folder")
     cp.add_argument(
@@ -30,26 +35,34 @@ def add_parsers(sub, types) -> None:
     cp.add_argument("--out", type=Path, required=True, help="the run's log folder (robot_logs/RUN)")
     cp.add_argument("--resume", action="store_true", help="continue the log in --out, appending")
     cp.add_argument("--vae", type=Path, help="rge-vae: the trained model file (imgep train-vae on a robot dataset)")
+    bootstrap = ", ".join(f"{algo} {n}" for algo, n in ROBOT_BOOTSTRAP.items())
     cp.add_argument(
         "--bootstrap",
         type=types.non_negative_int,
-        help="random episodes first (default: 100; rge-online 2000, 1000 as the paper's Discussion)",
+        help=f"random episodes first (default: 100; {bootstrap}; 1000 as the paper's Discussion)",
     )
-    cp.add_argument("--noise", type=types.non_negative_float, help="σ of the perturbation (default: 0.4)")
-    cp.add_argument("--online-epochs", type=types.positive_int, help="rge-online: epochs of its VAE (default: 20)")
+    cp.add_argument("--noise", type=types.non_negative_float,
+                    help=f"σ of the perturbation (default: {ROBOT_EXPLORE['noise']})")  # fmt: skip
+    cp.add_argument("--online-epochs", type=types.positive_int,
+                    help=f"rge-online: epochs of its VAE (default: {ROBOT_ONLINE_EPOCHS})")  # fmt: skip
     cp.add_argument("--no-progress", action="store_true")
     hw = cp.add_argument_group("real hardware (--robot ergojr)")
     hw.add_argument("--port", help="the motors' serial port (/dev/ttyUSB0) or a pyserial URL")
     hw.add_argument("--baud", type=types.positive_int, default=1_000_000, help="default: 1000000")
     hw.add_argument("--camera", help="camera index (0), device or URL, or a video file to replay")
     hw.add_argument("--calibration", type=Path, help="thresholds and arena centre from imgep calibrate")
-    hw.add_argument("--period", type=types.positive_float, default=0.15,
-                    help="seconds between goals (default: the authors' 0.15)")  # fmt: skip
-    hw.add_argument("--reset-seconds", type=types.non_negative_float, default=1.0,
-                    help="the ramp to the all-zero pose before each episode (default: 1)")  # fmt: skip
-    hw.add_argument("--settle-seconds", type=types.non_negative_float, default=3.0,
-                    help="the wait when the ball moved (default: 3)")  # fmt: skip
-    hw.add_argument("--max-temp", type=types.positive_float, default=60.0, help="stop at this motor °C (default: 60)")
+    real, limits = ErgoJrHardwareConfig(), ErgoJrLimits()
+    hw.add_argument("--period", dest="control_period", type=types.positive_float,
+                    help=f"seconds between goals (default: the authors' {real.control_period})")  # fmt: skip
+    hw.add_argument(
+        "--reset-seconds",
+        type=types.non_negative_float,
+        help=f"the ramp to the all-zero pose before each episode (default: {real.reset_seconds})",
+    )
+    hw.add_argument("--settle-seconds", type=types.non_negative_float,
+                    help=f"the wait when the ball moved (default: {real.settle_seconds})")  # fmt: skip
+    hw.add_argument("--max-temp", dest="max_temperature", type=types.positive_float,
+                    help=f"stop at this motor °C (default: {limits.max_temperature})")  # fmt: skip
     hw.add_argument("--dry-run", action="store_true", help="check the motors and the camera without moving")
 
     cb = sub.add_parser("calibrate", help="measure the arena and check the ball tracker on live camera frames")
@@ -103,41 +116,36 @@ class _episode_bar:
             self.bar.close()
 
 
-def cmd_capture(args: argparse.Namespace, types) -> int:
-    from imgep.algorithms import get_algorithm
+def cmd_capture(args: argparse.Namespace) -> int:
+    from imgep.algorithms import get_algorithm, robot_explore_config, robot_train_config
     from imgep.envs import make_env
     from imgep.errors import SettingError
-    from imgep.robot.capture import robot_explore_config, robot_train_config
 
-    algorithm = get_algorithm(args.algo)
-    if algorithm.goal_space == "vae" and args.vae is None:
-        raise types.UsageError(f"--algo {args.algo}: needs a trained model, --vae FILE")
-    if algorithm.goal_space != "vae" and args.vae is not None:
-        raise types.UsageError(f"--vae {args.vae}: --algo {args.algo} does not use a trained model")
-    if args.online_epochs is not None and algorithm.goal_space != "online":
-        raise types.UsageError(f"--online-epochs: only rge-online trains a VAE during the run, not {args.algo}")
-    if args.vae is not None and not args.vae.is_file():
-        raise types.UsageError(f"--vae {args.vae}: no such model file")
-    model = types.load_model_arg(args.vae)
+    if args.online_epochs is not None and get_algorithm(args.algo).goal_space != "online":
+        raise UsageError(f"--online-epochs: only rge-online trains a VAE during the run, not {args.algo}")
+    model = model_arg(args.algo, args.vae)
     settings = {k: v for k, v in (("bootstrap", args.bootstrap), ("noise", args.noise)) if v is not None}
     try:
         explore = robot_explore_config(args.algo, args.episodes, **settings)
         train = robot_train_config(**({"epochs": args.online_epochs} if args.online_epochs else {}))
     except SettingError as exc:
-        raise types.setting_flag(exc) from None
-    if args.robot == "sim" and any(getattr(args, k) for k in ("port", "camera", "calibration", "dry_run")):
-        raise types.UsageError("--port, --camera, --calibration and --dry-run are for --robot ergojr")
+        raise setting_flag(exc) from None
+    hardware_only = ("port", "camera", "calibration", "dry_run", "control_period", "reset_seconds", "settle_seconds",
+                     "max_temperature")  # fmt: skip
+    if args.robot == "sim" and any(getattr(args, k) not in (None, False) for k in hardware_only):
+        raise UsageError("--port, --camera, --calibration, --period, --reset-seconds, --settle-seconds, --max-temp and "
+                         "--dry-run are for --robot ergojr")  # fmt: skip
     if args.robot == "ergojr":
-        return _hardware(args, types, explore, model, train)
-    _check_out(args.out, args.resume, types)
+        return _hardware(args, explore, model, train)
+    _check_out(args.out, args.resume)
     env = make_env("ergojr-sim")
-    result = _run(args, types, env, explore, model, train, {"command": sys.argv[1:]})
+    result = _run(args, env, explore, model, train, {"command": sys.argv[1:]})
     return _report(args, env, result)
 
 
-def _run(args, types, env, explore, model, train, extra: dict) -> dict:
+def _run(args, env, explore, model, train, extra: dict) -> dict:
     from imgep.errors import SettingError
-    from imgep.robot.capture import StopFlag, capture
+    from imgep.robot_runner import StopFlag, capture
 
     stop = StopFlag(args.out / "STOP")
     with stop, _episode_bar(args.episodes, not args.no_progress) as progress:
@@ -146,8 +154,8 @@ def _run(args, types, env, explore, model, train, extra: dict) -> dict:
                            model=model, model_path=args.vae, train_config=train, stop=stop, progress=progress,
                            extra_manifest=extra)  # fmt: skip
         except SettingError as exc:
-            raise types.UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else \
-                types.setting_flag(exc) from None  # fmt: skip
+            raise UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else \
+                setting_flag(exc) from None  # fmt: skip
 
 
 def _report(args, env, result: dict) -> int:
@@ -162,26 +170,25 @@ def _report(args, env, result: dict) -> int:
     return 0
 
 
-def _hardware(args, types, explore, model, train) -> int:
+def _hardware(args, explore, model, train) -> int:
     """--robot ergojr: connect the arm and the camera, then run (or --dry-run) with the torque off on every exit."""
-    from imgep.envs.ergojr_hardware import ErgoJrHardware, ErgoJrHardwareConfig
-    from imgep.robot.calibrate import load_calibration
-    from imgep.robot.dxl.bus import Bus
-    from imgep.robot.ergojr import ErgoJr, ErgoJrLimits
+    from imgep.envs.ergojr.real import ErgoJrHardware, ErgoJrHardwareConfig
+    from imgep.hardware.calibrate import load_calibration
+    from imgep.hardware.dxl.bus import Bus
+    from imgep.hardware.ergojr import ErgoJr, ErgoJrLimits
 
     if not args.port or not args.camera:
-        raise types.UsageError("--robot ergojr: needs --port (the motors) and --camera (index, device or file)")
+        raise UsageError("--robot ergojr: needs --port (the motors) and --camera (index, device or file)")
     if not args.dry_run:
-        _check_out(args.out, args.resume, types)
+        _check_out(args.out, args.resume)
     tracker, calibration = load_calibration(args.calibration) if args.calibration else (None, None)
-    config = ErgoJrHardwareConfig(control_period=args.period, settle_seconds=args.settle_seconds,
-                                  reset_seconds=args.reset_seconds,
-                                  **({"tracker": tracker} if tracker else {}))  # fmt: skip
+    timing = types.given(args, ErgoJrHardwareConfig, {"camera", "tracker"})  # --camera is the source
+    config = ErgoJrHardwareConfig(**timing, **({"tracker": tracker} if tracker else {}))
     try:
         bus = Bus(args.port, args.baud)
     except OSError as exc:
-        raise types.UsageError(f"--port {args.port}: cannot open it ({exc})") from None
-    arm = ErgoJr(bus, ErgoJrLimits(max_temperature=args.max_temp))
+        raise UsageError(f"--port {args.port}: cannot open it ({exc})") from None
+    arm = ErgoJr(bus, ErgoJrLimits(**types.given(args, ErgoJrLimits)))
     try:
         arm.connect()
         camera = _open_camera(args.camera)
@@ -192,7 +199,7 @@ def _hardware(args, types, explore, model, train) -> int:
             arm.torque(True)
             extra = {"command": sys.argv[1:], "port": args.port, "baudrate": args.baud, **arm.describe(),
                      "camera_source": getattr(camera, "describe", dict)()}  # fmt: skip
-            result = _run(args, types, env, explore, model, train, extra)
+            result = _run(args, env, explore, model, train, extra)
         finally:
             env.close()
     finally:
@@ -201,7 +208,7 @@ def _hardware(args, types, explore, model, train) -> int:
 
 
 def _open_camera(source: str):
-    from imgep.robot.opencv_camera import OpenCVCamera, VideoFileCamera
+    from imgep.hardware.opencv_camera import OpenCVCamera, VideoFileCamera
 
     if source.isdigit():
         return OpenCVCamera(int(source))
@@ -221,21 +228,21 @@ def _dry_run(arm, env) -> int:
     return 0
 
 
-def _check_out(out: Path, resume: bool, types) -> None:
+def _check_out(out: Path, resume: bool) -> None:
     if resume:
         if not (out / "manifest.json").is_file():
-            raise types.UsageError(f"--resume: {out} holds no robot log (no manifest.json) to continue")
+            raise UsageError(f"--resume: {out} holds no robot log (no manifest.json) to continue")
     elif out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise types.UsageError(f"--out {out}: already holds files (pass --resume to continue its log)")
+        raise UsageError(f"--out {out}: already holds files (pass --resume to continue its log)")
 
 
-def cmd_calibrate(args: argparse.Namespace, types) -> int:
-    from imgep.robot.calibrate import calibrate, save_calibration, save_overlays
-    from imgep.robot.camera import CameraConfig
-    from imgep.robot.perception import Calibration
-    from imgep.robot.tracker import BallTracker, TrackerConfig
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from imgep.hardware.calibrate import calibrate, save_calibration, save_overlays
+    from imgep.vision.camera import CameraConfig
+    from imgep.vision.perception import Calibration
+    from imgep.vision.tracker import BallTracker, TrackerConfig
 
-    types.refuse_existing(args.out, args.overwrite)
+    refuse_existing(args.out, args.overwrite)
     camera = _open_camera(args.camera)
     try:
         frames = [camera.read()[1] for _ in range(args.frames)]
@@ -254,10 +261,13 @@ def cmd_calibrate(args: argparse.Namespace, types) -> int:
     return 0
 
 
-def cmd_robot_archive(args: argparse.Namespace, types) -> int:
-    from imgep.robot.archive import archive_runs
+def cmd_robot_archive(args: argparse.Namespace) -> int:
+    from imgep.formats.robotarchive import archive_runs
 
     summary = archive_runs(args.runs, args.out, full_trials=args.full_trials, image_every=args.image_every)
     print(f"{summary['runs']} runs, {summary['episodes']:,} episodes, {summary['images']:,} images: "
           f"{summary['bytes'] / 1e6:.1f} MB -> {args.out}")  # fmt: skip
     return 0
+
+
+COMMANDS = {"capture": cmd_capture, "calibrate": cmd_calibrate, "robot-archive": cmd_robot_archive}

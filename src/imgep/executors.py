@@ -48,11 +48,11 @@ def model_fingerprints(spec: CampaignSpec, root: Path) -> dict[str, str]:
 
 def expected_config(task: RunTask) -> dict:
     """The ``config`` entry the run record of ``task`` must carry."""
-    from imgep.envs import ENVIRONMENTS
+    from imgep.envs import environment_class
     from imgep.explorer import ExploreConfig
     from imgep.runner import run_config
 
-    env = ENVIRONMENTS[task.env_name].Config(**task.env)
+    env = environment_class(task.env_name).Config(**task.env)
     return run_config(ExploreConfig(**task.explore), env, task.goal_sampler, task.goal_bound, _train_config(task))
 
 
@@ -118,7 +118,7 @@ def _summary(task: RunTask, record: dict) -> dict:
     return {
         "label": task.label,
         "algo": task.algo,
-        "controller": task.controller,
+        "variant": task.variant,
         "seed": task.seed,
         "path": task.out,
         "history_sha256": record["history_sha256"],
@@ -167,7 +167,7 @@ def run_dask(tasks: list[dict], address: str) -> Iterator[tuple[dict, dict | Bas
 
 
 def _key(task: dict) -> str:
-    return f"{task['campaign']}-{task['controller']}-{task['algo']}-{task['seed']}-{time.time_ns()}"
+    return f"{task['campaign']}-{task['variant']}-{task['algo']}-{task['seed']}-{time.time_ns()}"
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -264,7 +264,7 @@ def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask]) -> dict:
         "episodes": spec.episodes,
         "seeds": list(spec.seeds),
         "algorithm_seeds": {algo: list(seeds) for algo, seeds in spec.algorithm_seeds.items()},
-        "controllers": list(spec.controllers),
+        "variants": list(dict.fromkeys(t.variant for t in tasks)),
         "algorithms": list(spec.algorithms),
         "models": {kind: path for kind, path in spec.models.items()},
         "tasks": [asdict(t) for t in tasks],

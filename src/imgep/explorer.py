@@ -5,59 +5,51 @@ episodes reached, for all of the proposal or for its first episodes (the next ``
 ``run()`` is the loop over them for an environment the package steps, and ``replay(arrays)`` rebuilds the state
 after recorded episodes, so that a resumed run continues exactly as an uninterrupted one.
 
-After a random bootstrap, one of two schedules (spec section 3):
-
-- ``block`` (simulation): each block picks a module by learning progress, samples one goal, finds the archived
-  episode nearest to it, runs ``n_explore`` noisy perturbations of its parameters together, then ``n_exploit``
-  noise-free episodes with the nearest neighbour on the updated archive, and updates the module's interest with
-  what the last exploit episode reached.
-- ``episode`` (robot): each episode is random with probability ``random_episodes``; otherwise a module is chosen
-  by learning progress, and the episode exploits (no noise, and updates the interest) with probability
-  ``exploit_probability`` or when the module's interest is 0, and explores otherwise.
-
-With ``contextual`` (episode schedule only) the nearest-neighbour key is [context encoding, outcome encoding] and
-the query is [current context encoding, goal]. RPE is the bootstrap alone: every episode is random.
+After a random bootstrap, the goal-directed episodes come from one of two schedules (``imgep.schedules``, spec
+section 3): ``block`` (simulation: blocks of noisy perturbations then noise-free repeats of a goal's nearest
+neighbour) and ``episode`` (robot: each episode random, explore or exploit by chance). With ``contextual`` (episode
+schedule only) the nearest-neighbour key is [context encoding, outcome encoding] and the query is [current context
+encoding, goal]. RPE is the bootstrap alone: every episode is random.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import dataclass, replace
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
-from imgep.envs.base import Environment, Outcome
+from imgep.configs import setting
+from imgep.contract import Environment, Outcome
 from imgep.errors import ImgepError, check_settings
 from imgep.goalspaces import GoalSpace
 from imgep.history import History
 from imgep.metapolicy import NearestNeighbourPolicy
 from imgep.sampling import ModuleChooser
+from imgep.schedules import SCHEDULES, BlockSchedule, EpisodeSchedule, Proposal, Schedule
 
-SCHEDULES = ("block", "episode")
-PHASES = {"block": ("bootstrap", "explore", "exploit"), "episode": ("bootstrap", "explore", "exploit", "random")}
 PROGRESS_EVERY = 1000  # episodes between progress reports
-_NOTHING = object()
 
 
 @dataclass(frozen=True)
 class ExploreConfig:
     """Budget and meta-policy settings; defaults are the authors' simulated campaign (spec section 3.1)."""
 
-    episodes: int = 10_000  # the whole budget, bootstrap included
-    bootstrap: int = 100
-    noise: float = 0.05  # σ of the Gaussian perturbation, in parameter units
-    n_explore: int = 4
-    n_exploit: int = 1
-    module_epsilon: float = 0.1
-    interest_window: int = 1000
-    interest_init: float = 1e-5
-    competence_max: float = 2.0
-    chunk: int = 4096  # random episodes proposed at once
-    schedule: str = "block"
-    random_episodes: float = 0.1  # episode schedule: probability of a random episode after the bootstrap
-    exploit_probability: float = 0.2  # episode schedule
-    contextual: bool = False  # nearest neighbour on [context, outcome] (episode schedule)
+    episodes: int = setting(10_000, "whole budget, bootstrap included")
+    bootstrap: int = setting(100, "random episodes first (default: 100 EFR, 400 VAE, 2000 Online; RPE: all)")
+    noise: float = setting(0.05, "σ of the perturbation, in parameter units")
+    n_explore: int = setting(4, "block schedule: noisy episodes per goal")
+    n_exploit: int = setting(1, "block schedule: greedy episodes per goal")
+    module_epsilon: float = setting(0.1, "probability of a uniform module choice")
+    interest_window: int = setting(1000, "EMA window of the learning-progress interest")
+    interest_init: float = setting(1e-5, "initial interest of every module")
+    competence_max: float = setting(2.0, "competence is -min(distance, this)")
+    chunk: int = setting(4096, "random episodes proposed at once")
+    schedule: str = setting("block", "block (simulation) or episode (robot)")
+    random_episodes: float = setting(0.1, "episode schedule: probability of a random episode")
+    exploit_probability: float = setting(0.2, "episode schedule: probability of an exploit episode")
+    contextual: bool = setting(False, "episode schedule: nearest neighbour on [context, outcome]")
 
     def __post_init__(self) -> None:
         check_settings(
@@ -80,26 +72,6 @@ class ExploreConfig:
         )  # fmt: skip
 
 
-@dataclass(slots=True)
-class Proposal:
-    """k episodes the explorer asks for, all with the same labels."""
-
-    params: np.ndarray  # (k, P)
-    phase: str
-    goal: np.ndarray | None = None  # (d,) in the module's dimensions ``dims`` of the goal space
-    dims: tuple[int, ...] = ()
-    module: int = -1
-    repeats: int | None = None  # the archived episode whose parameters these exactly are (for Environment.rerun)
-    context_code: np.ndarray | None = None  # (C,) the encoding of the context it was proposed in (contextual runs)
-
-    def __len__(self) -> int:
-        return len(self.params)
-
-    def rest(self, k: int) -> Proposal:
-        """The proposal without its first k episodes."""
-        return replace(self, params=self.params[k:])
-
-
 class ResumeError(ImgepError):
     """Recorded episodes that this explorer (seed, settings, goal space) would not have proposed."""
 
@@ -114,7 +86,7 @@ class Explorer:
         self.model_seed = int(model_seq.generate_state(1)[0])  # seeds a goal space trained during the run
         dim = goal_space.dim if goal_space is not None else 0
         self.context_dim = goal_space.context_dim() if goal_space is not None and config.contextual else 0
-        self.phases = PHASES[config.schedule]
+        self.phases = SCHEDULES[config.schedule].phases
         self.history = History(
             config.episodes,
             env.n_params,
@@ -124,16 +96,14 @@ class Explorer:
             context_fields=env.context_fields,
             context_dim=self.context_dim,
         )
-        self.policy = NearestNeighbourPolicy(capacity=config.episodes, n_params=env.n_params,
-                                             dim=self.context_dim + dim, noise=config.noise)  # fmt: skip
+        self.policy = NearestNeighbourPolicy(self.history.params, self.history.keys, noise=config.noise)
         self.timings = {"rollout": 0.0, "encode": 0.0, "nearest": 0.0}
-        self.chooser: ModuleChooser | None = None  # built once the goal space's modules are known
-        self._steps = self._schedule()
+        self.n_random = config.episodes if goal_space is None else config.bootstrap  # the bootstrap's episodes
+        self.chooser: ModuleChooser | None = None  # built with the schedule, once the bootstrap is done
+        self.schedule: Schedule | None = None
         self._pending: Proposal | None = None
         self._parts: list[tuple[Outcome, np.ndarray | None]] = []  # what was told so far of the pending proposal
         self._start = 0  # its first row
-        self._result: object = _NOTHING  # codes of the last completed proposal, not yet given to the schedule
-        self._context: Outcome | None = None
 
     @property
     def done(self) -> bool:
@@ -149,9 +119,7 @@ class Explorer:
         if self._pending is None:
             if self.config.contextual and context is None:
                 raise ValueError("a contextual explorer needs the current context to propose an episode")
-            self._context = context
-            result, self._result = self._result, _NOTHING
-            self._pending = next(self._steps) if result is _NOTHING else self._steps.send(result)
+            self._pending = self._propose(context)
         return self._pending
 
     def tell(self, outcome: Outcome, codes: np.ndarray | None = None) -> None:
@@ -173,19 +141,15 @@ class Explorer:
         if k < n:
             self._pending = p.rest(k)
             return
-        rows = slice(self._start, self.history.size)
         codes = self._encode(self._parts) if self.goal_space is not None else None
         self._parts, self._pending = [], None
         if codes is not None:
-            self.history.encoding[rows] = codes
-            self.policy.add(self.history.params[rows], self._key(codes, p.context_code))
-        self._result = codes
-        if self.done:  # the schedule takes in the last result (the final interest update), then ends
-            try:
-                self._steps.send(codes)
-            except StopIteration:
-                return
-            raise RuntimeError("the schedule proposed episodes beyond the budget")
+            self.history.encoding[self._start : self.history.size] = codes
+            self.policy.grow(self.history.size)
+        if self.schedule is not None:
+            self.schedule.reached(codes)
+        elif self.done and self.goal_space is not None:
+            self._begin()  # the bootstrap was the whole budget: the goal space is fitted and started all the same
 
     def _encode(self, parts: list[tuple[Outcome, np.ndarray | None]]) -> np.ndarray | None:
         """Encodings (k, G) of a complete proposal's outcomes; None while the goal space is still to be fitted."""
@@ -253,132 +217,47 @@ class Explorer:
             self.tell(outcomes.take(rows), codes=arrays["encoding"][rows])
 
     # ------------------------------------------------------------------------------------------------------
-    # the schedules: generators of proposals, each receiving the codes its last proposal reached
+    # the bootstrap, and the start of goal exploration
     # ------------------------------------------------------------------------------------------------------
-    def _schedule(self) -> Iterator[Proposal]:
-        cfg = self.config
-        n_random = cfg.episodes if self.goal_space is None else cfg.bootstrap
-        batch = 1 if cfg.contextual else cfg.chunk  # each contextual episode has its own context
-        while self.history.size < n_random:
-            yield self._propose(self._uniform(min(batch, n_random - self.history.size)), "bootstrap")
-        if self.goal_space is None:
-            return
-        if not self.goal_space.fitted:
-            self._fit_on_bootstrap()
-        self.goal_space.start(self.history.encoding[: self.history.size])
-        self.chooser = self._make_chooser()
-        yield from self._blocks() if cfg.schedule == "block" else self._episodes()
+    def _propose(self, context: Outcome | None) -> Proposal:
+        """A new proposal: random bootstrap episodes (in chunks), then the schedule's."""
+        left = self.n_random - self.history.size
+        if left > 0:
+            n = min(1 if self.config.contextual else self.config.chunk, left)  # each context has its own episode
+            return Proposal(self.policy.uniform(n, self.rng), "bootstrap", context_code=self._context_code(context))
+        if self.schedule is None:
+            self._begin()
+        return self.schedule.propose(self.config.episodes - self.history.size, self._context_code(context))
 
-    def _blocks(self) -> Iterator[Proposal]:
-        cfg = self.config
-        while self.history.size < cfg.episodes:
-            m = self.chooser.choose(self.rng)
-            module = self.goal_space.modules[m]
-            goal = module.sampler.sample(self.rng)
-            left = cfg.episodes - self.history.size
-            n_explore = min(cfg.n_explore, left)
-            best = self._nearest(goal, module.dims)
-            codes = None
-            if n_explore:
-                params = self._uniform(n_explore) if best is None else self.policy.perturb(best[0], n_explore, self.rng)
-                start = self.policy.size
-                codes = yield Proposal(params, "explore", goal, module.dims, m)
-                best = self._nearest(goal, module.dims, start, best)
-            n_exploit = min(cfg.n_exploit, left - n_explore)
-            for i in range(n_exploit):
-                if best is None:
-                    codes = yield Proposal(self._uniform(1), "exploit", goal, module.dims, m)
-                else:
-                    params = self.policy.params[best[0]][None].copy()
-                    codes = yield Proposal(params, "exploit", goal, module.dims, m, best[0])
-                if i + 1 < n_exploit:
-                    best = self._nearest(goal, module.dims, self.policy.size - 1, best)
-            # competence is judged on the last exploit episode, or on the block's best attempt if it had none
-            reached = codes[-1] if n_exploit else None if best is None else self.history.encoding[best[0]]
-            if reached is not None:
-                self.chooser.update(m, goal, reached[list(module.dims)])
-
-    def _episodes(self) -> Iterator[Proposal]:
-        cfg, c = self.config, self.context_dim
-        while self.history.size < cfg.episodes:
-            if self.rng.random() < cfg.random_episodes:
-                yield self._propose(self._uniform(1), "random")
-                continue
-            m = self.chooser.choose(self.rng)
-            exploit = self.rng.random() < cfg.exploit_probability or self.chooser.interest[m] == 0
-            module = self.goal_space.modules[m]
-            goal = module.sampler.sample(self.rng)
-            context_code = self._context_code()
-            key_dims = tuple(range(c)) + tuple(c + d for d in module.dims)
-            query = goal if context_code is None else np.concatenate([context_code, goal])
-            best = self._nearest(query, key_dims)
-            repeats = None
-            if best is None:
-                params = self._uniform(1)
-            elif exploit:
-                params = self.policy.params[best[0]][None].copy()
-                repeats = None if cfg.contextual else best[0]  # another context makes it a new episode
-            else:
-                params = self.policy.perturb(best[0], 1, self.rng)
-            codes = yield Proposal(params, "exploit" if exploit else "explore", goal, module.dims, m, repeats,
-                                   context_code)  # fmt: skip
-            if exploit:
-                self.chooser.update(m, goal, codes[-1][list(module.dims)])
-
-    # ------------------------------------------------------------------------------------------------------
-    # pieces
-    # ------------------------------------------------------------------------------------------------------
-    def _propose(self, params: np.ndarray, phase: str) -> Proposal:
-        return Proposal(params, phase, context_code=self._context_code())
-
-    def _context_code(self) -> np.ndarray | None:
-        """The encoding (C,) of the context given to ``ask``, once the goal space can encode it (contextual runs)."""
+    def _context_code(self, context: Outcome | None) -> np.ndarray | None:
+        """The encoding (C,) of ``context``, once the goal space can encode it (contextual runs)."""
         if not self.config.contextual or self.goal_space is None or not self.goal_space.fitted:
             return None
-        return self.goal_space.encode_context(self._context)[0]
+        return self.goal_space.encode_context(context)[0]
 
-    def _key(self, codes: np.ndarray, context_codes: np.ndarray | None) -> np.ndarray:
-        """Nearest-neighbour keys (k, C + G): the encodings, after the context encodings when contextual."""
-        if not self.context_dim:
-            return codes
-        return np.hstack([np.broadcast_to(context_codes, (len(codes), self.context_dim)), codes])
-
-    def _make_chooser(self) -> ModuleChooser:
+    def _begin(self) -> None:
+        """Goal exploration begins: the goal space is fitted on the bootstrap (if it learns one) and started, then
+        the module chooser and the schedule are built."""
+        if not self.goal_space.fitted:
+            self._fit_on_bootstrap()
+        self.goal_space.start(np.ascontiguousarray(self.history.encoding[: self.history.size]))
         cfg, modules = self.config, self.goal_space.modules
-        return ModuleChooser(
-            len(modules),
-            capacity=cfg.episodes,
-            dims=[len(m.dims) for m in modules],
-            epsilon=cfg.module_epsilon,
-            window=cfg.interest_window,
-            initial_interest=cfg.interest_init,
-            competence_max=cfg.competence_max,
-        )
+        self.chooser = ModuleChooser(len(modules), capacity=cfg.episodes, dims=[len(m.dims) for m in modules],
+                                     epsilon=cfg.module_epsilon, window=cfg.interest_window,
+                                     initial_interest=cfg.interest_init, competence_max=cfg.competence_max)  # fmt: skip
+        pieces = dict(modules=modules, chooser=self.chooser, policy=self.policy, rng=self.rng, timings=self.timings)
+        if cfg.schedule == "block":
+            self.schedule = BlockSchedule(cfg.n_explore, cfg.n_exploit, **pieces)
+        else:
+            self.schedule = EpisodeSchedule(cfg.random_episodes, cfg.exploit_probability, self.context_dim, **pieces)
 
     def _fit_on_bootstrap(self) -> None:
-        """Learn the goal space from the bootstrap outcomes alone, then encode them into the archive."""
+        """Learn the goal space from the bootstrap outcomes alone, then encode them (and their contexts)."""
         rows = slice(0, self.history.size)
         outcome = self.history.outcome(rows)
         self.goal_space.fit(outcome, seed=self.model_seed)
-        codes = self.goal_space.encode(outcome)
-        self.history.encoding[rows] = codes
-        context_codes = None
+        self.history.encoding[rows] = self.goal_space.encode(outcome)
         if self.context_dim:
             contexts = Outcome({k: v[rows] for k, v in self.history.contexts.items()})
-            context_codes = self.history.context_encoding[rows] = self.goal_space.encode_context(contexts)
-        self.policy.add(self.history.params[rows], self._key(codes, context_codes))
-
-    def _uniform(self, n: int) -> np.ndarray:
-        return self.rng.uniform(-1.0, 1.0, (n, self.env.n_params))
-
-    def _nearest(
-        self, goal: np.ndarray, dims: tuple[int, ...], start: int = 0, best: tuple[int, float] | None = None
-    ) -> tuple[int, float] | None:
-        """Nearest archived episode over ``dims``; None while the module's outcomes are all identical."""
-        started = time.perf_counter()
-        if best is None:
-            found = self.policy.nearest(goal, dims) if self.policy.varied(dims) else None
-        else:
-            found = self.policy.nearest(goal, dims, start, best)
-        self.timings["nearest"] += time.perf_counter() - started
-        return found
+            self.history.context_encoding[rows] = self.goal_space.encode_context(contexts)
+        self.policy.grow(rows.stop)

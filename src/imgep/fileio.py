@@ -82,3 +82,13 @@ def read_document(path: Path, parse: Callable, error: type[ImgepError], missing:
 def read_json(path: Path, error: type[ImgepError], what: str) -> object:
     """A JSON document; missing or invalid raises ``error`` naming the file and ``what`` it should be."""
     return read_document(path, json.loads, error, f"no such {what}", f"not a valid {what}")
+
+
+def fingerprint_images(images: np.ndarray) -> str:
+    """sha256 hex of a uint8 image batch: its shape as JSON (e.g. ``[N, 64, 64, 3]``), then its C-order bytes.
+    A model records the same hash of the images it was trained on."""
+    if not isinstance(images, np.ndarray) or images.dtype != np.uint8:
+        raise ValueError(f"images: expected a uint8 array, got {getattr(images, 'dtype', type(images).__name__)}")
+    digest = hashlib.sha256(json.dumps(list(images.shape)).encode())
+    digest.update(memoryview(np.ascontiguousarray(images)).cast("B"))
+    return digest.hexdigest()

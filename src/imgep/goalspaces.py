@@ -3,19 +3,22 @@
 A goal space maps a batch of outcomes to encodings ``(N, G)``, once per episode; the meta-policy searches
 nearest neighbours among encodings and the goal samplers draw goals in the same coordinates. A module is a
 subset of the encoding's dimensions with its own goal sampler; a flat goal space has one module over all of
-them. Learned goal spaces (VAE latents) implement the same contract.
+them. Learned goal spaces (VAE latents) implement the same contract; ``check_goal_space`` tests any goal space
+against it through its public methods only. Which algorithm explores in which goal space is said in
+``imgep.algorithms`` (its ``GOAL_SPACES``).
 """
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
-from imgep.envs.base import Environment, Outcome
-from imgep.errors import SettingError
+from imgep.contract import Environment, Outcome
+from imgep.errors import ImgepError, SettingError
 from imgep.sampling import ClippedNormal, GoalSampler, KernelDensity, UniformBox
 
 
@@ -250,3 +253,138 @@ def _fit_kde(codes: np.ndarray, bound: float, module: str) -> KernelDensity:
         return KernelDensity(codes, bound)
     except np.linalg.LinAlgError:
         raise SettingError("goal_sampler", "kde", f"the encodings of module '{module}' are degenerate") from None
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the check
+# ----------------------------------------------------------------------------------------------------------
+class GoalSpaceError(ImgepError):
+    """A goal space breaking a promise of the GoalSpace protocol; the message names the goal space and the promise."""
+
+
+_GOALS_PER_MODULE = 64
+_BATCH_ATOL = 1e-5  # a learned encoder's floats may depend on the batch (imgep.vae: test_encode_is_batch_consistent)
+
+
+def check_goal_space(goal_space: GoalSpace, env: Environment, *, n: int = 32, seed: int = 0) -> None:
+    """Raise GoalSpaceError naming the first broken promise of ``goal_space`` (a fresh instance: it is fitted when
+    not ``fitted``, then started), through its public methods only, on ``n`` episodes of ``env`` (random parameters
+    from ``seed``): its dimensions and modules, its encodings (N, dim), its goals, its context encodings (unless it
+    refuses the environment's context with a SettingError) and its description."""
+    who = f"goal space {getattr(goal_space, 'name', None)!r} ({type(goal_space).__name__})"
+    _require(isinstance(goal_space.name, str) and bool(goal_space.name), f"{who}: name must be a non-empty string")
+    outcome = env.seed(seed).rollout(np.random.default_rng(seed).uniform(-1.0, 1.0, (n, env.n_params)))
+    dim = goal_space.dim
+    _require(_is_count(dim), f"{who}: dim must be a positive integer, got {dim!r}")
+    if not goal_space.fitted:
+        goal_space.fit(outcome, seed=seed)
+        _require(goal_space.fitted is True, f"{who}: fitted is still {goal_space.fitted!r} after fit()")
+        _require(goal_space.dim == dim, f"{who}: dim changed from {dim} to {goal_space.dim} in fit()")
+    _check_modules(goal_space, who)
+    codes = _check_encode(goal_space, who, outcome)
+    goal_space.start(codes)
+    _check_modules(goal_space, who)  # start may replace the samplers (a KDE is fitted then)
+    _check_goals(goal_space, who, seed)
+    _check_context(goal_space, env, who)
+    _check_describe(goal_space, who)
+
+
+def _check_modules(space: GoalSpace, who: str) -> None:
+    """Modules: a non-empty tuple of distinctly named modules whose dims partition range(dim), each with a sampler
+    drawing goals of its width."""
+    modules = space.modules
+    _require(isinstance(modules, tuple) and len(modules) > 0, f"{who}: modules must be a non-empty tuple")
+    names = [m.name for m in modules]
+    _require(len(set(names)) == len(names), f"{who}: module names {names} are not distinct")
+    dims = [list(m.dims) for m in modules]
+    flat = sorted(d for m in dims for d in m)
+    partition = all(m for m in dims) and flat == list(range(space.dim))
+    _require(partition, f"{who}: the modules' dims {dims} do not partition the {space.dim} dimensions")
+    for m in modules:
+        _require(m.sampler.dim == len(m.dims), f"{who}: module {m.name!r} has {len(m.dims)} dims, its sampler "
+                 f"draws {m.sampler.dim}")  # fmt: skip
+
+
+def _check_encode(space: GoalSpace, who: str, outcome: Outcome) -> np.ndarray:
+    """encode: (N, dim) float64, finite, the same twice, and (to _BATCH_ATOL) the same for an outcome alone."""
+    n, dim = len(outcome), space.dim
+    codes = space.encode(outcome)
+    _require(_is_array(codes, (n, dim), np.float64), f"{who}: encode gave {_shape_of(codes)}, expected ({n}, {dim}) "
+             "float64")  # fmt: skip
+    _require(bool(np.isfinite(codes).all()), f"{who}: encode gave non-finite values")
+    _require(np.array_equal(space.encode(outcome), codes), f"{who}: encode is not deterministic: the same outcomes "
+             "encode differently")  # fmt: skip
+    alone = space.encode(outcome.take(slice(n - 1, n)))
+    same = _is_array(alone, (1, dim), np.float64) and np.allclose(alone, codes[-1:], rtol=0, atol=_BATCH_ATOL)
+    _require(same, f"{who}: an outcome encodes differently alone and in a batch (beyond {_BATCH_ATOL})")
+    return codes
+
+
+def _check_goals(space: GoalSpace, who: str, seed: int) -> None:
+    """Each module's goals: (len(dims),) finite floats, one per generator state, within the sampler's declared
+    bounds ("low"/"high" or "bound" in its description)."""
+    for index, module in enumerate(space.modules):
+        what = f"{who}: module {module.name!r}"
+        described = module.sampler.describe()
+        _require(isinstance(described, dict), f"{what}: its sampler's describe() must be a dict")
+        low, high = _declared_bounds(described)
+        for i in range(_GOALS_PER_MODULE):
+            goal = module.sampler.sample(np.random.default_rng([seed, index, i]))
+            _require(_is_array(goal, (len(module.dims),), np.float64), f"{what}: sampled {_shape_of(goal)}, "
+                     f"expected ({len(module.dims)},) float64")  # fmt: skip
+            _require(bool(np.isfinite(goal).all()), f"{what}: sampled a non-finite goal {goal.tolist()}")
+            inside = bool(np.all(goal >= low) and np.all(goal <= high))
+            _require(inside, f"{what}: goal {goal.tolist()} is outside the declared bounds [{low}, {high}]")
+            again = module.sampler.sample(np.random.default_rng([seed, index, i]))
+            _require(np.array_equal(again, goal), f"{what}: one generator state samples different goals")
+
+
+def _declared_bounds(described: dict) -> tuple[np.ndarray | float, np.ndarray | float]:
+    """(low, high) a sampler's description declares: its "low" and "high", ±"bound", or unbounded."""
+    if "low" in described and "high" in described:
+        return np.asarray(described["low"], dtype=np.float64), np.asarray(described["high"], dtype=np.float64)
+    if "bound" in described:
+        return -float(described["bound"]), float(described["bound"])
+    return -np.inf, np.inf
+
+
+def _check_context(space: GoalSpace, env: Environment, who: str) -> None:
+    """encode_context of the environment's next context: (len(context), context_dim()) finite floats."""
+    try:
+        width = space.context_dim()
+    except SettingError:
+        return  # the space refuses this environment's context (a learned space without a context image)
+    _require(_is_count(width) or width == 0, f"{who}: context_dim() must be an integer >= 0, got {width!r}")
+    context = env.context()
+    codes = space.encode_context(context)
+    expected = (len(context), width)
+    _require(_is_array(codes, expected, None), f"{who}: encode_context gave {_shape_of(codes)}, expected {expected}")
+    _require(codes.dtype.kind == "f" and bool(np.isfinite(codes).all()), f"{who}: encode_context gave non-finite or "
+             f"non-float values ({codes.dtype})")  # fmt: skip
+
+
+def _check_describe(space: GoalSpace, who: str) -> None:
+    described = space.describe()
+    _require(isinstance(described, dict), f"{who}: describe() must be a dict, got {type(described).__name__}")
+    try:
+        json.dumps(described, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise GoalSpaceError(f"{who}: describe() is not JSON-able ({exc})") from None
+
+
+def _is_count(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value > 0
+
+
+def _is_array(value: object, shape: tuple[int, ...], dtype: type | None) -> bool:
+    ok = isinstance(value, np.ndarray) and value.shape == shape
+    return ok and (dtype is None or value.dtype == dtype)
+
+
+def _shape_of(value: object) -> str:
+    return f"{value.shape} {value.dtype}" if isinstance(value, np.ndarray) else type(value).__name__
+
+
+def _require(ok: bool, message: str) -> None:
+    if not ok:
+        raise GoalSpaceError(message)

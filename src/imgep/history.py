@@ -3,7 +3,11 @@
 One row per episode: the parameters, every outcome field the environment reports, the context fields (when the
 context varies; environments report them with the outcome) and the context's encoding, the outcome's encoding in
 the goal space, the goal targeted, the phase and the module. The layout depends only on the environment's declared
-fields (``imgep.envs.base``), never on a particular simulator; ``imgep.formats.run`` writes and reads it.
+fields (``imgep.contract``), never on a particular simulator; ``imgep.formats.run`` writes and reads it.
+
+The history is the run's only archive: the nearest-neighbour policy reads its parameters and its ``keys`` in place.
+The keys are the context encoding and then the outcome encoding of each episode, stored dimension-major (one row
+per dimension: the search's layout); ``context_encoding`` and ``encoding`` are (capacity, ·) views of them.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from imgep.envs.base import Field, Outcome
+from imgep.contract import Field, Outcome
 
 
 class History:
@@ -37,8 +41,9 @@ class History:
         self.params = np.empty((capacity, n_params))
         self.outcomes = {f.name: np.empty((capacity, *f.shape), dtype=f.dtype) for f in self.outcome_fields}
         self.contexts = {f.name: np.empty((capacity, *f.shape), dtype=f.dtype) for f in self.context_fields}
-        self.context_encoding = np.full((capacity, context_dim), np.nan) if context_dim else None
-        self.encoding = np.full((capacity, goal_dim), np.nan)
+        self.keys = np.full((context_dim + goal_dim, capacity), np.nan)  # (C + G, capacity)
+        self.context_encoding = self.keys[:context_dim].T if context_dim else None  # (capacity, C) view
+        self.encoding = self.keys[context_dim:].T  # (capacity, G) view
         self.goal = np.full((capacity, goal_dim), np.nan)
         self.phase = np.empty(capacity, dtype=np.uint8)
         self.module = np.full(capacity, -1, dtype=np.int16)
@@ -88,11 +93,13 @@ class History:
         return Outcome({name: column[rows] for name, column in self.outcomes.items()})
 
     def arrays(self) -> dict[str, np.ndarray]:
-        """The recorded episodes, one array per column, all of length ``size``, in the file's order."""
+        """The recorded episodes, one array per column, all of length ``size``, in the file's order: views of the
+        history, except the encodings, which come as row-major copies (the layout every other column has)."""
         n = self.size
         out = {"params": self.params[:n], **{k: v[:n] for k, v in self.outcomes.items()}}
         out.update({k: v[:n] for k, v in self.contexts.items()})
         if self.context_encoding is not None:
-            out["context_encoding"] = self.context_encoding[:n]
-        out.update(encoding=self.encoding[:n], goal=self.goal[:n], phase=self.phase[:n], module=self.module[:n])
+            out["context_encoding"] = np.ascontiguousarray(self.context_encoding[:n])
+        out.update(encoding=np.ascontiguousarray(self.encoding[:n]), goal=self.goal[:n], phase=self.phase[:n],
+                   module=self.module[:n])  # fmt: skip
         return out

@@ -58,10 +58,14 @@ def checkpoints(n_episodes: int, every: int = 100) -> np.ndarray:
     return marks
 
 
-def coverage_record(ball: np.ndarray, grid: int = DEFAULT_GRID, every: int = 100) -> dict:
-    """The run record's coverage entry: {"grid", "episodes", "ratio"} as plain JSON lists."""
+def coverage_record(
+    ball: np.ndarray, low: float = -1.0, high: float = 1.0, grid: int = DEFAULT_GRID, every: int = 100
+) -> dict:
+    """The run record's coverage entry over [low, high]²: {"grid", "episodes", "ratio"} as plain JSON lists, and
+    "bounds" where they are not the default [-1, 1]."""
     marks = checkpoints(len(ball), every)
-    return {"grid": grid, "episodes": marks.tolist(), "ratio": coverage_curve(ball, marks, grid).tolist()}
+    record = {"grid": grid, "episodes": marks.tolist(), "ratio": coverage_curve(ball, marks, grid, low, high).tolist()}
+    return record if (low, high) == (-1.0, 1.0) else {**record, "bounds": [low, high]}
 
 
 def reachable_ratio(reach: float = 1.0, grid: int = DEFAULT_GRID, low: float = -1.0, high: float = 1.0) -> float:

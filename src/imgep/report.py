@@ -238,10 +238,10 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
     for results_path, stats_path in campaigns:
         results = load_results(results_path)
         loaded.append(results)
-        if len(results["controllers"]) != 1:
+        if len(results["variants"]) != 1:
             raise ClaimsError(f"{results_path}: a report campaign has one controller, this one has "
-                              f"{results['controllers']}")  # fmt: skip
-        name, controller = results["campaign"], results["controllers"][0]
+                              f"{results['variants']}")  # fmt: skip
+        name, controller = results["campaign"], results["variants"][0]
         try:
             table = read_table(stats_path)
         except (OSError, ValueError) as exc:

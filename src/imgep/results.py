@@ -26,7 +26,8 @@ class ResultsError(ImgepError):
 
 
 def aggregate(manifest_path: Path) -> dict:
-    """Coverage curves per controller and algorithm, from every run the manifest lists (each one verified).
+    """Coverage curves per variant (Arm-2-Balls: its controller) and algorithm, from every run the manifest lists,
+    each one verified.
 
     ``campaign_numerics`` says whether the runs share one numerics platform (``imgep.numerics.platforms_of``).
     """
@@ -50,7 +51,7 @@ def aggregate(manifest_path: Path) -> dict:
             episodes, grid = cov["episodes"], cov["grid"]
         elif cov["episodes"] != episodes or cov["grid"] != grid:
             raise ResultsError(f"{manifest_path}: run {run['path']} has other checkpoints or grid than the others")
-        entry = groups.setdefault(record["controller"], {}).setdefault(record["algo"], _new_entry(record))
+        entry = groups.setdefault(run["variant"], {}).setdefault(record["algo"], _new_entry(record))
         entry["seeds"].append(record["seed"])
         entry["runs"].append(run["path"])
         entry["history_sha256"].append(record["history_sha256"])
@@ -66,7 +67,7 @@ def aggregate(manifest_path: Path) -> dict:
         "root": str(root),
         "grid": grid,
         "episodes": episodes,
-        "controllers": [c for c in manifest["controllers"] if c in groups],
+        "variants": [v for v in manifest["variants"] if v in groups],
         "algorithms": [a for a in manifest["algorithms"] if any(a in g for g in groups.values())],
         "groups": groups,
         "campaign_provenance": manifest.get("provenance", {}),
@@ -116,23 +117,23 @@ def load_results(path: Path) -> dict:
     return results
 
 
-def curves(results: dict, controller: str) -> dict[str, dict]:
-    """{algo: {"episodes": (K,), "coverage": (n_runs, K)}} for one controller, in the campaign's order."""
-    group = results["groups"][controller]
+def curves(results: dict, variant: str) -> dict[str, dict]:
+    """{algo: {"episodes": (K,), "coverage": (n_runs, K)}} for one variant, in the campaign's order."""
+    group = results["groups"][variant]
     episodes = np.asarray(results["episodes"])
     return {a: {"episodes": episodes, "coverage": np.asarray(group[a]["coverage"])} for a in results["algorithms"]
             if a in group}  # fmt: skip
 
 
-def final_coverage(results: dict, controller: str) -> dict[str, np.ndarray]:
-    """{algo: (n_runs,) final coverage} for one controller."""
-    group = results["groups"][controller]
+def final_coverage(results: dict, variant: str) -> dict[str, np.ndarray]:
+    """{algo: (n_runs,) final coverage} for one variant."""
+    group = results["groups"][variant]
     return {a: np.asarray(group[a]["final"]) for a in results["algorithms"] if a in group}
 
 
-def run_sources(results: dict, controller: str, algos: list[str] | None = None) -> list[dict]:
+def run_sources(results: dict, variant: str, algos: list[str] | None = None) -> list[dict]:
     """Provenance for a figure or table: each run's path (under the campaign root) and history checksum."""
-    group = results["groups"][controller]
+    group = results["groups"][variant]
     return [
         {"algo": a, "path": p, "history_sha256": s}
         for a in (algos or [a for a in results["algorithms"] if a in group])
@@ -140,11 +141,11 @@ def run_sources(results: dict, controller: str, algos: list[str] | None = None) 
     ]
 
 
-def run_arrays(results: dict, controller: str, algo: str, seed: int) -> tuple[dict[str, np.ndarray], dict]:
+def run_arrays(results: dict, variant: str, algo: str, seed: int) -> tuple[dict[str, np.ndarray], dict]:
     """The history arrays of one run of the results, checked against its recorded checksum, and its source."""
-    group = results["groups"][controller][algo]
+    group = results["groups"][variant][algo]
     if seed not in group["seeds"]:
-        raise ResultsError(f"{results['manifest']}: no {controller}/{algo} run with seed {seed}")
+        raise ResultsError(f"{results['manifest']}: no {variant}/{algo} run with seed {seed}")
     i = group["seeds"].index(seed)
     folder = Path(results["root"]) / group["runs"][i]
     try:

@@ -46,12 +46,13 @@ def run_exploration(
     train_config=None,
     progress: Callable[[int], None] | None = None,
 ) -> dict:
-    """Run one exploration of environment ``env`` (its constants ``env_config``) into ``out`` (already prepared)
-    and return its record.
+    """Run one exploration of environment ``env`` (its constants ``env_config``) into the folder ``out`` (made if
+    missing; the command line and campaigns prepare it first) and return its record.
 
     ``model`` is the trained VAE a "vae" algorithm explores with (loaded from ``model_path`` when not given);
     ``train_config`` the VAE settings "rge-online" trains with on its bootstrap (default: the online preset).
     """
+    Path(out).mkdir(parents=True, exist_ok=True)
     environment_ = make_env(env, env_config)
     if model is None and model_path is not None:
         from imgep.formats.model import load_vae
@@ -94,6 +95,6 @@ def run_exploration(
         "episodes_per_second": explore_config.episodes / loop_seconds,
         "timings": {**explorer.timings, **getattr(goal_space, "timings", {})},
         **environment_.summary(history.outcome(slice(0, history.size))),
-        "coverage": coverage_record(evaluated),
+        "coverage": coverage_record(evaluated, *environment_.evaluated_bounds),
         "history_sha256": sha,
     })  # fmt: skip

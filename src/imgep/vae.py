@@ -40,12 +40,13 @@ import torch.utils.deterministic
 from torch import nn
 
 from imgep.diagnostics import reconstruction_quality
-from imgep.formats.dataset import fingerprint_images
+from imgep.fileio import fingerprint_images
 from imgep.numerics import numerics_platform
 
 __all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "ConvVAE", "TrainedVAE", "VAEConfig",
            "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
-           "default_threads", "kl_divergence", "kl_schedule", "preset", "train_vae", "weights_fingerprint"]  # fmt: skip
+           "check_kind", "config_kind", "default_threads", "kl_divergence", "kl_schedule", "preset", "train_vae",
+           "weights_fingerprint"]  # fmt: skip
 
 # The authors' two networks (spec section 4.1), as conv channels and MLP widths: 'cnn' (the simulation's, 438,263
 # parameters) and 'darlacnn' (the robot's, 511,575): encoder convolutions, encoder hidden layers, decoder hidden
@@ -207,6 +208,19 @@ def at_recipe_scale(training: dict, name: str) -> bool:
     return training.get("n_images", 0) >= RECIPE_IMAGES and training.get("epochs", 0) >= PRESETS[name].epochs
 
 
+def config_kind(config: VAEConfig) -> str:
+    """The kind of model ``config`` trains: "betavae" when β > 1 or with a capacity, else "vae" (what ``train_vae``
+    records when not told, and what a model file written before kinds were recorded is taken to be)."""
+    return "betavae" if config.beta > 1 or config.capacity_max > 0 else "vae"
+
+
+def check_kind(kind: object) -> str:
+    """``kind`` if it is a kind of model, the name of a preset (``imgep.algorithms.MODEL_KINDS``); else ValueError."""
+    if not isinstance(kind, str) or kind not in PRESETS:
+        raise ValueError(f"model kind must be one of {list(PRESETS)}, got {kind!r}")
+    return kind
+
+
 def preset(name: str, **overrides: object) -> VAEConfig:
     """The named preset (``'vae'`` or ``'betavae'``) with some fields replaced."""
     if name not in PRESETS:
@@ -357,14 +371,16 @@ def _to_input(images: torch.Tensor) -> torch.Tensor:
 # the trained model
 # ----------------------------------------------------------------------------------------------------------
 class TrainedVAE:
-    """A trained network in eval mode with its configuration and training metadata."""
+    """A trained network in eval mode with its configuration, training metadata and kind: the goal space it is for,
+    "vae" (a plain VAE) or "betavae" (a β-VAE), recorded when it is trained or imported and kept in its file."""
 
-    def __init__(self, network: ConvVAE, config: VAEConfig, training: dict) -> None:
+    def __init__(self, network: ConvVAE, config: VAEConfig, training: dict, *, kind: str) -> None:
         if network.architecture != config.network():
             raise ValueError(f"network architecture {network.architecture} does not match the config's")
         self.network = network.eval()
         self.config = config
         self.training = training
+        self.kind = check_kind(kind)
         for p in self.network.parameters():
             p.requires_grad_(False)
 
@@ -412,8 +428,9 @@ class TrainedVAE:
         return {k: np.ascontiguousarray(v.detach().numpy(), dtype=np.float32) for k, v in state.items()}
 
     def describe(self) -> dict:
-        """JSON-able description: architecture, configuration, training metadata and fingerprint."""
+        """JSON-able description: kind, architecture, configuration, training metadata and fingerprint."""
         return {
+            "kind": self.kind,
             "architecture": self.architecture.to_dict(),
             "config": self.config.to_dict(),
             "training": json.loads(json.dumps(self.training)),  # a deep copy
@@ -513,14 +530,18 @@ def train_vae(
     *,
     seed: int,
     progress: Callable[[dict], None] | None = None,
+    kind: str | None = None,
 ) -> TrainedVAE:
     """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights
     on one numerics platform (``training["numerics"]`` names it: see ``imgep.numerics``, which can pin torch's).
+
+    The model records its ``kind`` ("vae" or "betavae"); by default the one ``config`` trains (``config_kind``).
 
     ``progress`` receives one dict per epoch: epoch (1-based), epochs, loss, reconstruction (BCE per image), kl
     (per image, nats), kl_weight and capacity (the KL term's, at the epoch's last step), seconds (wall time).
     """
     arch = config.network()
+    kind = check_kind(config_kind(config) if kind is None else kind)
     images = check_image_batch(images, arch.image_size, arch.channels)
     if len(images) == 0:
         raise ValueError("images: expected at least one training image, got shape (0, ...)")
@@ -535,7 +556,7 @@ def train_vae(
             _init_output_bias(net, images)
         history = _fit(net, torch.from_numpy(images), config, generator, progress)
         numerics = numerics_platform(torch=True, onednn_probe=True)  # inside: with the training's thread count
-    model = TrainedVAE(net, config, {})
+    model = TrainedVAE(net, config, {}, kind=kind)
     kl = model.kl_per_latent(images)
     quality = reconstruction_quality(model, images[:: max(1, len(images) // _QUALITY_IMAGES)][:_QUALITY_IMAGES])
     model.training = {

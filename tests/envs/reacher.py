@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from imgep.envs.base import Environment, Field, GoalModule, Outcome
+from imgep.contract import Environment, Field, GoalModule, Outcome
 from imgep.errors import check_settings
 
 

@@ -1,9 +1,9 @@
 import numpy as np
 import pytest
 
+from imgep.contract import check_env
 from imgep.envs import Arm2Balls, Arm2BallsConfig
 from imgep.envs.arm2balls import WALK_CHUNK, arm_points, hand_positions
-from imgep.envs.checker import check_env
 from imgep.errors import SettingError
 
 LINKS = np.array([0.3, 0.2, 0.2, 0.1, 0.1, 0.05, 0.05])

@@ -9,7 +9,8 @@ import pytest
 
 from imgep.envs import Arm2BallsConfig
 from imgep.envs.arm2balls import arm_points
-from imgep.envs.render import render_human, render_observations
+from imgep.envs.human_view import render_human
+from imgep.envs.render import render_observations
 
 YELLOW = (255, 255, 0)
 BLUE = (0, 0, 255)

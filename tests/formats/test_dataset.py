@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from imgep.datasets import uniform_dataset
 from imgep.envs import Arm2Balls
+from imgep.envs.arm2balls import uniform_dataset
 from imgep.errors import ImgepError
 from imgep.formats.dataset import DATASET_FORMAT, DatasetFormatError, fingerprint_images, load_dataset, save_dataset
 

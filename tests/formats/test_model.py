@@ -42,7 +42,7 @@ def test_save_load_round_trip(vae, saved, data):
     loaded = load_vae(saved)
     np.testing.assert_array_equal(loaded.encode(images[:32]), vae.encode(images[:32]))
     assert loaded.fingerprint == vae.fingerprint
-    assert loaded.describe() == json.loads(json.dumps(vae.describe()))
+    assert loaded.describe() == json.loads(json.dumps(vae.describe())) and loaded.describe()["kind"] == "vae"
     assert loaded.config == vae.config and loaded.architecture == vae.architecture
     assert loaded.training == json.loads(json.dumps(vae.training))
     with np.load(saved, allow_pickle=False) as npz:
@@ -63,6 +63,54 @@ def test_the_numerics_platform_round_trips_and_an_old_file_without_it_still_load
     loaded = load_vae(old)
     assert training_numerics(loaded) is None and loaded.fingerprint == vae.fingerprint
     np.testing.assert_array_equal(loaded.encode(data["images"][:8]), vae.encode(data["images"][:8]))
+
+
+def test_the_kind_is_recorded_in_the_file_and_read_back(vae, saved, tmp_path):
+    with np.load(saved, allow_pickle=False) as npz:
+        assert json.loads(str(npz["meta"]))["kind"] == vae.kind == "vae"
+    loaded = load_vae(saved)
+    assert loaded.kind == "vae" and loaded.describe()["kind"] == "vae"
+    beta = tmp_path / "beta.npz"
+    rewrite(saved, beta, lambda meta: meta.update(kind="betavae"))  # the recorded kind, whatever beta says
+    loaded = load_vae(beta)
+    assert loaded.kind == "betavae" and loaded.config.beta == 1 and loaded.fingerprint == vae.fingerprint
+    again = tmp_path / "again.npz"
+    assert save_vae(again, loaded) == vae.fingerprint and load_vae(again).kind == "betavae"
+
+
+@pytest.mark.parametrize(("config", "inferred"), [({}, "vae"), ({"beta": 4.0}, "betavae"),
+                                                  ({"capacity_max": 13.0}, "betavae")])  # fmt: skip
+def test_an_old_file_without_a_kind_loads_with_the_kind_inferred_from_its_config(saved, tmp_path, config, inferred):
+    old = tmp_path / "old.npz"
+
+    def as_written_before_kinds(meta):
+        meta.pop("kind")
+        meta["config"].update(config)
+
+    rewrite(saved, old, as_written_before_kinds)
+    loaded = load_vae(old)
+    assert loaded.kind == inferred and loaded.fingerprint == load_vae(saved).fingerprint
+
+
+def test_a_file_with_an_unknown_kind_is_refused(saved, tmp_path):
+    path = tmp_path / "edited.npz"
+    rewrite(saved, path, lambda meta: meta.update(kind="gan"))
+    assert_refused(path, "model kind must be one of ['vae', 'betavae'], got 'gan'")
+    rewrite(saved, path, lambda meta: meta.update(kind=None))
+    assert_refused(path, "got None")
+
+
+def test_imported_weights_record_the_kind_they_are_imported_as(vae, tmp_path, data):
+    import torch
+
+    source = tmp_path / "published.pth"
+    torch.save(vae.network.state_dict(), source)
+    model = import_state_dict(source, data["images"][:16], kind="betavae")
+    assert model.kind == "betavae" and model.fingerprint == vae.fingerprint
+    assert save_vae(tmp_path / "imported.npz", model) == vae.fingerprint
+    assert load_vae(tmp_path / "imported.npz").kind == "betavae"
+    with pytest.raises(ValueError, match="model kind must be one of"):
+        import_state_dict(source, data["images"][:16], kind="gan")
 
 
 def test_imported_weights_record_the_platform_that_measured_them(vae, tmp_path, data):

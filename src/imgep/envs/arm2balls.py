@@ -18,7 +18,8 @@ from typing import ClassVar
 
 import numpy as np
 
-from imgep.envs.base import Environment, Field, GoalModule, Outcome
+from imgep.configs import setting
+from imgep.contract import Environment, Field, GoalModule, Outcome
 from imgep.errors import check_settings
 from imgep.portable import sincos, sincos_into
 from imgep.primitives import BLOCK, CONTROLLERS, Controller, make_controller
@@ -31,16 +32,16 @@ class Arm2BallsConfig:
     """Every constant of the environment; defaults are the authors' campaign values."""
 
     link_lengths: tuple[float, ...] = (0.3, 0.2, 0.2, 0.1, 0.1, 0.05, 0.05)
-    object_size: float = 0.1  # grasp radius (the campaign value; the code's CLI default is 0.17)
-    distractor_noise: float = 0.1  # σ of the distractor's per-step Gaussian step
-    distractor_bound: float = 0.95  # the walk is clipped to ±bound on each axis
+    object_size: float = setting(0.1, "grasp radius")  # the campaign value; the code's CLI default is 0.17
+    distractor_noise: float = setting(0.1, "σ of the distractor's random-walk step")
+    distractor_bound: float = setting(0.95, "the distractor's walk is clipped to ±this")
     ball_start: tuple[float, float] = (0.6, 0.6)
     distractor_start: tuple[float, float] = (0.7, -0.45)
-    n_steps: int = 50
-    controller: str = "dmp"
-    ball_render_radius: float = 0.17  # drawn radius, independent of the grasp radius
-    distractor_render_radius: float = 0.15
-    random_start: bool = False  # the ball starts uniformly in [-0.9, 0.9]² each episode (a varying context)
+    n_steps: int = setting(50, "steps per episode")
+    controller: str = setting("dmp", "motion primitive: dmp or rbf")
+    ball_render_radius: float = setting(0.17, "drawn ball radius")  # independent of the grasp radius
+    distractor_render_radius: float = setting(0.15, "drawn distractor radius")
+    random_start: bool = setting(False, "the ball starts uniformly in [-0.9, 0.9]² each episode")
 
     def __post_init__(self) -> None:
         check_settings(
@@ -83,6 +84,11 @@ class Arm2Balls(Environment):
         start = Field("ball_start", (2,), doc="ball position before the episode")
         self.context_fields = (start,) if cfg.random_start else ()
         self._rng: np.random.Generator | None = None
+
+    @property
+    def variant(self) -> str:
+        """A campaign's runs are told apart by their controller."""
+        return self.config.controller
 
     @property
     def n_params(self) -> int:
@@ -190,6 +196,10 @@ class Arm2Balls(Environment):
             ball_radius=self.config.ball_render_radius,
             distractor_radius=self.config.distractor_render_radius,
         )
+
+    def observation_dataset(self, n: int, seed: int) -> tuple[str, dict[str, np.ndarray]]:
+        """("uniform", :func:`uniform_dataset` of ``seed``): ball and distractor uniform in [-1, 1]^4."""
+        return "uniform", uniform_dataset(self, n, np.random.default_rng(seed))
 
     def summary(self, outcome: Outcome) -> dict:
         return {"ball_moved_fraction": float((outcome.grasp_step >= 0).mean()) if len(outcome) else 0.0}
@@ -310,3 +320,13 @@ def arm_points(q: np.ndarray, link_lengths: np.ndarray) -> np.ndarray:
     sin, cos = sincos(np.cumsum(q) * np.pi)
     steps = lengths[:, None] * np.stack([cos, sin], axis=1)
     return np.concatenate([np.zeros((1, 2)), np.cumsum(steps, axis=0)], axis=0)
+
+
+def uniform_dataset(env: Arm2Balls, n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """The paper's simulated "VAE" database: n observations with ball and distractor uniform in [-1, 1]^4, images
+    (n, 64, 64, 3) uint8 and the positions (n, 2) each. Columns 0-1 of the draw are the distractor, 2-3 the ball
+    (the engineered goal space's order)."""
+    positions = rng.uniform(-1.0, 1.0, (n, 4))
+    ball, distractor = positions[:, 2:].copy(), positions[:, :2].copy()
+    images = env.observe(Outcome({"ball": ball, "distractor": distractor}))
+    return {"images": images, "ball": ball, "distractor": distractor}

@@ -1,12 +1,7 @@
-"""Rendering of Arm-2-Balls states.
-
-Two renderers are provided:
-
-* :func:`render_observations` -- the agent's observation: a batch of small RGB images (default 64x64)
-  of the ball (yellow disk) and the distractor (blue disk, drawn over the ball) on a black background.
-  The arm is not drawn.  Pure numpy, batched, anti-aliased.
-* :func:`render_human` -- a larger matplotlib picture of one state (arm, ball, distractor, grasp radius,
-  goal) for notebooks and figures.
+"""The agent's observation of Arm-2-Balls states: :func:`render_observations` draws a batch of small RGB images
+(default 64x64) of the ball (yellow disk) and the distractor (blue disk, drawn over the ball) on a black
+background. The arm is not drawn. Pure numpy, batched, anti-aliased. (``imgep.envs.human_view`` draws the larger
+picture for people, in the same conventions.)
 
 Conventions (shared by both): world coordinates ``x, y`` in ``[-1, 1]``; ``size / 2`` pixels per world unit
 with the world origin at the image centre, i.e. continuous pixel coordinates
@@ -25,9 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from imgep.envs.arm2balls import Arm2BallsConfig, arm_points
-
-__all__ = ["render_observations", "render_human"]
+__all__ = ["as_point", "check_radius", "check_size", "render_observations"]
 
 _CHUNK = 4096
 
@@ -48,7 +41,7 @@ def _as_positions(value: object, name: str) -> np.ndarray:
     return arr
 
 
-def _as_point(value: object, name: str) -> np.ndarray:
+def as_point(value: object, name: str) -> np.ndarray:
     """Return ``value`` as a finite float64 array of shape (2,) or raise ValueError."""
     try:
         arr = np.asarray(value, dtype=np.float64)
@@ -61,13 +54,13 @@ def _as_point(value: object, name: str) -> np.ndarray:
     return arr
 
 
-def _check_size(size: object, name: str = "size") -> int:
+def check_size(size: object, name: str = "size") -> int:
     if isinstance(size, bool) or not isinstance(size, (int, np.integer)) or size < 1:
         raise ValueError(f"{name}: expected a positive integer, got {size!r}")
     return int(size)
 
 
-def _check_radius(radius: object, name: str) -> float:
+def check_radius(radius: object, name: str) -> float:
     try:
         r = float(radius)  # type: ignore[arg-type]
     except (TypeError, ValueError):
@@ -162,9 +155,9 @@ def render_observations(
     dist_arr = _as_positions(distractor, "distractor")
     if ball_arr.shape[0] != dist_arr.shape[0]:
         raise ValueError(f"distractor: batch size {dist_arr.shape[0]} differs from ball batch size {ball_arr.shape[0]}")
-    size = _check_size(size)
-    rb = _check_radius(ball_radius, "ball_radius") * size / 2.0
-    rd = _check_radius(distractor_radius, "distractor_radius") * size / 2.0
+    size = check_size(size)
+    rb = check_radius(ball_radius, "ball_radius") * size / 2.0
+    rd = check_radius(distractor_radius, "distractor_radius") * size / 2.0
     cb = _check_colour(ball_colour, "ball_colour")
     cd = _check_colour(distractor_colour, "distractor_colour")
 
@@ -186,96 +179,3 @@ def render_observations(
         old = buf[flat]
         buf[flat] = (old * (1.0 - a) + cd * a + 0.5).astype(np.uint8)
     return buf[:trash].reshape(n, size, size, 3)
-
-
-# ----------------------------------------------------------------------------------------------------------
-# human view
-# ----------------------------------------------------------------------------------------------------------
-def render_human(
-    q: np.ndarray | None,
-    ball: np.ndarray,
-    distractor: np.ndarray,
-    *,
-    goal: np.ndarray | None = None,
-    link_lengths: Sequence[float] = Arm2BallsConfig.link_lengths,
-    size: int = 320,
-    object_size: float = 0.1,
-    ball_radius: float = 0.17,
-    distractor_radius: float = 0.15,
-) -> np.ndarray:
-    """Render one state for humans with matplotlib (Agg, no pyplot state).
-
-    Same colours and axes convention as :func:`render_observations` (black background, world
-    ``[-1, 1]^2``, +y down).  The arm is a green polyline with joint dots, the grasp radius a thin
-    circle around the ball, the goal a light-grey cross.
-
-    Args:
-        q: (7,) joint commands in [-1, 1] (one per link), or None to omit the arm.
-        ball: (2,) ball position (x, y).
-        distractor: (2,) distractor position (x, y).
-        goal: optional (2,) ball goal position.
-        link_lengths: (7,) link lengths.
-        size: output side in pixels.
-        object_size: grasp radius drawn around the ball (world units).
-        ball_radius: ball radius (world units).
-        distractor_radius: distractor radius (world units).
-
-    Returns:
-        (size, size, 3) uint8 RGB image.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.patches import Circle
-
-    size = _check_size(size)
-    ball_p = _as_point(ball, "ball")
-    dist_p = _as_point(distractor, "distractor")
-    goal_p = None if goal is None else _as_point(goal, "goal")
-    grasp = _check_radius(object_size, "object_size")
-    rb = _check_radius(ball_radius, "ball_radius")
-    rd = _check_radius(distractor_radius, "distractor_radius")
-    pts = None if q is None else arm_points(q, link_lengths)
-
-    dpi = 100.0
-    fig = Figure(figsize=(size / dpi, size / dpi), dpi=dpi, facecolor="black")
-    canvas = FigureCanvasAgg(fig)
-    ax = fig.add_axes((0.0, 0.0, 1.0, 1.0))
-    ax.set_facecolor("black")
-    ax.set_xlim(-1.0, 1.0)
-    ax.set_ylim(1.0, -1.0)  # +y down, as in the observation
-    ax.set_aspect("equal")
-    ax.set_axis_off()
-
-    ax.add_patch(Circle(tuple(ball_p), rb, facecolor=(1.0, 1.0, 0.0), edgecolor="none", zorder=1))
-    ax.add_patch(Circle(tuple(dist_p), rd, facecolor=(0.0, 0.0, 1.0), edgecolor="none", zorder=2))
-    ax.add_patch(Circle(tuple(ball_p), grasp, facecolor="none", edgecolor=(1.0, 0.45, 0.0), linewidth=1.0, zorder=3))
-    if pts is not None:
-        ax.plot(pts[:, 0], pts[:, 1], color=(0.0, 0.8, 0.0), linewidth=3, zorder=4, solid_capstyle="round")
-        ax.plot(
-            pts[:, 0],
-            pts[:, 1],
-            linestyle="none",
-            marker="o",
-            markersize=3.5,
-            color=(0.6, 1.0, 0.6),
-            zorder=5,
-        )
-    if goal_p is not None:
-        ax.plot(
-            [goal_p[0]],
-            [goal_p[1]],
-            linestyle="none",
-            marker="x",
-            markersize=9,
-            markeredgewidth=2,
-            color=(0.85, 0.85, 0.85),
-            zorder=6,
-        )
-
-    canvas.draw()
-    img = np.asarray(canvas.buffer_rgba())[..., :3]
-    # Guard against off-by-one figure sizes from float inches * dpi.
-    out = np.zeros((size, size, 3), dtype=np.uint8)
-    h, w = min(size, img.shape[0]), min(size, img.shape[1])
-    out[:h, :w] = img[:h, :w]
-    return out

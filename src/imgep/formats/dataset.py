@@ -7,30 +7,19 @@ fingerprint). No pickles.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
 import numpy as np
 
 from imgep.errors import ImgepError
-from imgep.fileio import atomic_write, jsonable, read_npz
+from imgep.fileio import atomic_write, fingerprint_images, jsonable, read_npz
 
 DATASET_FORMAT = "imgep-dataset/1"
 
 
 class DatasetFormatError(ImgepError):
     """A dataset file that is missing, truncated, foreign or of the wrong shape or dtype."""
-
-
-def fingerprint_images(images: np.ndarray) -> str:
-    """sha256 hex of a uint8 image batch: its shape as JSON (e.g. ``[N, 64, 64, 3]``), then its C-order bytes.
-    A model records the same hash of the images it was trained on."""
-    if not isinstance(images, np.ndarray) or images.dtype != np.uint8:
-        raise ValueError(f"images: expected a uint8 array, got {getattr(images, 'dtype', type(images).__name__)}")
-    digest = hashlib.sha256(json.dumps(list(images.shape)).encode())
-    digest.update(memoryview(np.ascontiguousarray(images)).cast("B"))
-    return digest.hexdigest()
 
 
 def save_dataset(path: Path, data: dict[str, np.ndarray], meta: dict) -> dict:

@@ -1,14 +1,18 @@
 """The model format: a trained VAE as one self-describing ``.npz`` file, whatever its extension.
 
-Entries: ``meta``, a JSON string (format name and version, architecture, training configuration and metadata, the
-weights' sha256), and one float32 array ``w/<state-dict key>`` per weight. No pickles are written or read. Loading
-rebuilds the recorded architecture, checks every weight's shape, dtype and finiteness against it and the weights'
-checksum against the recorded one, and refuses a truncated, corrupt or foreign file with a ModelFormatError.
+Entries: ``meta``, a JSON string (format name and version, the model's kind, architecture, training configuration
+and metadata, the weights' sha256), and one float32 array ``w/<state-dict key>`` per weight. No pickles are written
+or read. Loading rebuilds the recorded architecture, checks every weight's shape, dtype and finiteness against it and
+the weights' checksum against the recorded one, and refuses a truncated, corrupt or foreign file with a
+ModelFormatError.
 
 ``training["numerics"]`` (``imgep.numerics.numerics_platform``, with torch's fields and oneDNN's ISA) names the
 kernels the weights were trained with; for imported weights, those that measured their KL and reconstruction
 quality here (where they were trained is unknown). Files written before it was recorded have none, and load as
 before: :func:`training_numerics` gives None for them.
+
+``kind`` ("vae" or "betavae", the goal space the model is for) is recorded when the model is trained or imported.
+Files written before it was recorded have none; they load with the kind imgep inferred then (``config_kind``).
 """
 
 from __future__ import annotations
@@ -25,7 +29,16 @@ import torch
 from imgep.errors import ImgepError
 from imgep.fileio import atomic_write
 from imgep.numerics import numerics_platform
-from imgep.vae import Architecture, TrainedVAE, VAEConfig, build_network, meta_network, weights_fingerprint
+from imgep.vae import (
+    Architecture,
+    TrainedVAE,
+    VAEConfig,
+    build_network,
+    check_kind,
+    config_kind,
+    meta_network,
+    weights_fingerprint,
+)
 
 FORMAT_NAME = "imgep-vae"
 FORMAT_VERSION = 1
@@ -121,6 +134,7 @@ def _model_from(meta: dict, arrays: dict[str, np.ndarray]) -> TrainedVAE:
     try:
         arch = Architecture.from_dict(meta.get("architecture"))
         config = VAEConfig.from_dict(meta.get("config"))
+        kind = _recorded_kind(meta, config)
     except ValueError as exc:
         raise ModelFormatError(str(exc)) from None
     _check_weights(arch, meta_network(arch).state_dict(), arrays)
@@ -141,7 +155,15 @@ def _model_from(meta: dict, arrays: dict[str, np.ndarray]) -> TrainedVAE:
     training = meta.get("training")
     if not isinstance(training, dict):
         raise ModelFormatError("'training' metadata missing or not an object")
-    return TrainedVAE(net, config, training)
+    return TrainedVAE(net, config, training, kind=kind)
+
+
+def _recorded_kind(meta: dict, config: VAEConfig) -> str:
+    """The kind the file records; ValueError for one that is not a model kind."""
+    if "kind" not in meta:
+        # a file written before the kind was recorded: the kind imgep inferred from its training config then
+        return config_kind(config)
+    return check_kind(meta["kind"])
 
 
 def _check_weights(arch: Architecture, expected: dict[str, torch.Tensor], arrays: dict[str, np.ndarray]) -> None:
@@ -169,15 +191,16 @@ def import_state_dict(source: Path, images: np.ndarray, *, kind: str, latents: i
 
     The file is read with ``weights_only=True`` (legacy pre-1.6 files too), so no code in it runs. Its tensors are
     matched to our network's in order and must have exactly our shapes; a mismatch raises ModelFormatError naming
-    both keys. ``kind`` ("vae" or "betavae") says which goal space it is for; its training settings are unknown, so
-    the config records the preset's and ``training["imported"]`` says so. The per-latent KL (which orders the
-    modular goal space's latents) is measured on ``images`` (N, 64, 64, 3) uint8, as the authors measured theirs.
+    both keys. ``kind`` ("vae" or "betavae"; ValueError otherwise) is the goal space it is for, recorded in the model;
+    its training settings are unknown, so the config records the kind's preset and ``training["imported"]`` says so.
+    The per-latent KL (which orders the modular goal space's latents) is measured on ``images`` (N, 64, 64, 3)
+    uint8, as the authors measured theirs.
     """
     from imgep.diagnostics import reconstruction_quality
-    from imgep.fileio import file_sha256
-    from imgep.formats.dataset import fingerprint_images
+    from imgep.fileio import file_sha256, fingerprint_images
     from imgep.vae import preset
 
+    check_kind(kind)
     source = Path(source)
     state = _read_state_dict(source)
     arch = Architecture(latents=latents)
@@ -197,7 +220,7 @@ def import_state_dict(source: Path, images: np.ndarray, *, kind: str, latents: i
         for key, tensor in net.state_dict().items():
             tensor.copy_(torch.from_numpy(arrays[key]))
     config = preset(kind, latents=latents)
-    model = TrainedVAE(net, config, {})
+    model = TrainedVAE(net, config, {}, kind=kind)
     model.training = {
         "imported": True,
         "source": source.name,
