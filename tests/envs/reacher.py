@@ -1,9 +1,9 @@
 """A toy environment for the tests and the README: a 2-joint planar reacher, written as a new environment is.
 
-It is one file: the ``Environment`` subclass with its Config; registering it is one line of ``imgep.envs``
-(``ENVIRONMENTS["reacher"] = Reacher``; the tests do it with monkeypatch). Parameters are two waypoints of the two
-joints, (N, 4) in [-1, 1]; the arm moves through them to the second; the final joint angles get Gaussian noise
-from the environment's own seeded stream, one draw per episode.
+It is one file: the ``Environment`` subclass with its Config; registering it is one line
+(``imgep.envs.register("reacher", "envs.reacher:Reacher")``; the tests do it with monkeypatch). Parameters are two
+waypoints of the two joints, (N, 4) in [-1, 1]; the arm moves through them to the second; the final joint angles
+get Gaussian noise from the environment's own seeded stream, one draw per episode.
 """
 
 from __future__ import annotations
