@@ -91,6 +91,9 @@ def test_constants_of_another_environment_and_learned_goal_spaces_are_refused(mo
     assert main([*args, "--algo", "rpe", "--joint-noise", "-1"]) == 2
     assert "--joint-noise -1.0: must be >= 0" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+    assert main(["dataset", "--env", "reacher", "--n", "10", "--out", str(tmp_path / "d.npz")]) == 2
+    assert "--env 'reacher': this environment makes no observation dataset" in capsys.readouterr().err
+    assert not (tmp_path / "d.npz").exists()
     assert dataclasses.asdict(Reacher().config) == {"link_lengths": (0.6, 0.4), "joint_noise": 0.02}
 
 

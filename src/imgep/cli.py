@@ -31,7 +31,6 @@ from imgep.cli_args import (
     refuse_existing,  # fmt: skip
     setting_flag,
 )
-from imgep.contract import Environment
 from imgep.errors import ImgepError, SettingError
 from imgep.explorer import ExploreConfig
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
@@ -211,11 +210,11 @@ def cmd_explore(args: argparse.Namespace) -> int:
 def cmd_dataset(args: argparse.Namespace) -> int:
     from imgep.datasets import write_dataset
 
-    env = envs.make_env(args.env)
-    if env.observation_shape is None or type(env).observation_dataset is Environment.observation_dataset:
-        raise UsageError(f"--env {args.env}: this environment makes no observation dataset")
     refuse_existing(args.out, args.overwrite)
-    meta = write_dataset(args.out, env, args.n, args.seed)
+    try:
+        meta = write_dataset(args.out, envs.make_env(args.env), args.n, args.seed)
+    except SettingError as exc:
+        raise setting_flag(exc) from None
     print(f"{args.n} observations (seed {args.seed}), fingerprint {meta['fingerprint'][:12]} -> {args.out}")
     return 0
 

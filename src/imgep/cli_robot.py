@@ -10,8 +10,18 @@ from pathlib import Path
 
 import numpy as np
 
-from imgep import cli_args as types
-from imgep.cli_args import UsageError, model_arg, refuse_existing, setting_flag
+from imgep.cli_args import (
+    UsageError,
+    given,
+    int_arg,
+    model_arg,
+    non_negative_float,
+    non_negative_int,
+    positive_float,  # fmt: skip
+    positive_int,
+    refuse_existing,
+    setting_flag,
+)
 
 ROBOTS = ("sim", "ergojr")
 
@@ -30,44 +40,44 @@ def add_parsers(sub) -> None:
         help="sim: the simulated ErgoJr arena (ergojr-sim); ergojr: a real arm (--port, --camera)",
     )
     cp.add_argument("--algo", choices=ROBOT_ALGORITHMS, required=True)
-    cp.add_argument("--episodes", type=types.positive_int, default=5000, help="the run's budget (default: 5000)")
-    cp.add_argument("--seed", type=types.int_arg, default=0)
+    cp.add_argument("--episodes", type=positive_int, default=5000, help="the run's budget (default: 5000)")
+    cp.add_argument("--seed", type=int_arg, default=0)
     cp.add_argument("--out", type=Path, required=True, help="the run's log folder (robot_logs/RUN)")
     cp.add_argument("--resume", action="store_true", help="continue the log in --out, appending")
     cp.add_argument("--vae", type=Path, help="rge-vae: the trained model file (imgep train-vae on a robot dataset)")
     bootstrap = ", ".join(f"{algo} {n}" for algo, n in ROBOT_BOOTSTRAP.items())
     cp.add_argument(
         "--bootstrap",
-        type=types.non_negative_int,
+        type=non_negative_int,
         help=f"random episodes first (default: 100; {bootstrap}; 1000 as the paper's Discussion)",
     )
-    cp.add_argument("--noise", type=types.non_negative_float,
+    cp.add_argument("--noise", type=non_negative_float,
                     help=f"σ of the perturbation (default: {ROBOT_EXPLORE['noise']})")  # fmt: skip
-    cp.add_argument("--online-epochs", type=types.positive_int,
+    cp.add_argument("--online-epochs", type=positive_int,
                     help=f"rge-online: epochs of its VAE (default: {ROBOT_ONLINE_EPOCHS})")  # fmt: skip
     cp.add_argument("--no-progress", action="store_true")
     hw = cp.add_argument_group("real hardware (--robot ergojr)")
     hw.add_argument("--port", help="the motors' serial port (/dev/ttyUSB0) or a pyserial URL")
-    hw.add_argument("--baud", type=types.positive_int, default=1_000_000, help="default: 1000000")
+    hw.add_argument("--baud", type=positive_int, default=1_000_000, help="default: 1000000")
     hw.add_argument("--camera", help="camera index (0), device or URL, or a video file to replay")
     hw.add_argument("--calibration", type=Path, help="thresholds and arena centre from imgep calibrate")
     real, limits = ErgoJrHardwareConfig(), ErgoJrLimits()
-    hw.add_argument("--period", dest="control_period", type=types.positive_float,
+    hw.add_argument("--period", dest="control_period", type=positive_float,
                     help=f"seconds between goals (default: the authors' {real.control_period})")  # fmt: skip
     hw.add_argument(
         "--reset-seconds",
-        type=types.non_negative_float,
+        type=non_negative_float,
         help=f"the ramp to the all-zero pose before each episode (default: {real.reset_seconds})",
     )
-    hw.add_argument("--settle-seconds", type=types.non_negative_float,
+    hw.add_argument("--settle-seconds", type=non_negative_float,
                     help=f"the wait when the ball moved (default: {real.settle_seconds})")  # fmt: skip
-    hw.add_argument("--max-temp", dest="max_temperature", type=types.positive_float,
+    hw.add_argument("--max-temp", dest="max_temperature", type=positive_float,
                     help=f"stop at this motor °C (default: {limits.max_temperature})")  # fmt: skip
     hw.add_argument("--dry-run", action="store_true", help="check the motors and the camera without moving")
 
     cb = sub.add_parser("calibrate", help="measure the arena and check the ball tracker on live camera frames")
     cb.add_argument("--camera", required=True, help="camera index (0), device or URL, or a video file")
-    cb.add_argument("--frames", type=types.positive_int, default=10, help="frames to measure on (default: 10)")
+    cb.add_argument("--frames", type=positive_int, default=10, help="frames to measure on (default: 10)")
     cb.add_argument("--out", type=Path, required=True, help="calibration file to write (.json), for capture")
     cb.add_argument("--overlays", type=Path, help="also save each frame's masks and circles as PNGs in this folder")
     cb.add_argument("--overwrite", action="store_true")
@@ -77,13 +87,13 @@ def add_parsers(sub) -> None:
     ar.add_argument("--out", type=Path, required=True, help="archive folder (robot_logs/)")
     ar.add_argument(
         "--full-trials",
-        type=types.int_arg,
+        type=int_arg,
         default=1,
         help="trials of each algorithm archived whole, parameters and trajectories included (default: 1)",
     )
     ar.add_argument(
         "--image-every",
-        type=types.positive_int,
+        type=positive_int,
         default=25,
         help="those trials keep the images of every N-th episode (default: 25)",
     )
@@ -182,13 +192,13 @@ def _hardware(args, explore, model, train) -> int:
     if not args.dry_run:
         _check_out(args.out, args.resume)
     tracker, calibration = load_calibration(args.calibration) if args.calibration else (None, None)
-    timing = types.given(args, ErgoJrHardwareConfig, {"camera", "tracker"})  # --camera is the source
+    timing = given(args, ErgoJrHardwareConfig, {"camera", "tracker"})  # --camera is the source
     config = ErgoJrHardwareConfig(**timing, **({"tracker": tracker} if tracker else {}))
     try:
         bus = Bus(args.port, args.baud)
     except OSError as exc:
         raise UsageError(f"--port {args.port}: cannot open it ({exc})") from None
-    arm = ErgoJr(bus, ErgoJrLimits(**types.given(args, ErgoJrLimits)))
+    arm = ErgoJr(bus, ErgoJrLimits(**given(args, ErgoJrLimits)))
     try:
         arm.connect()
         camera = _open_camera(args.camera)

@@ -152,12 +152,6 @@ class Environment(ABC):
     def close(self) -> None:  # noqa: B027 (optional, like describe: most environments hold nothing)
         """Release what the environment holds; safe to call more than once. Nothing to release by default."""
 
-    def __enter__(self) -> Environment:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
     def empty_outcome(self, n: int) -> Outcome:
         """An outcome of n episodes with every field allocated (uninitialised)."""
         return Outcome({f.name: np.empty((n, *f.shape), dtype=f.dtype) for f in self.outcome_fields})

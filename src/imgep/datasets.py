@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import asdict
 
 from imgep.contract import Environment
-from imgep.errors import ImgepError
+from imgep.errors import SettingError
 from imgep.formats.dataset import save_dataset
 
 
@@ -15,6 +15,6 @@ def write_dataset(path, env: Environment, n: int, seed: int) -> dict:
     """Make ``env``'s observation dataset of ``n`` images from ``seed`` and save it; returns its metadata."""
     made = env.observation_dataset(n, seed)
     if made is None:
-        raise ImgepError(f"environment {env.name} makes no observation dataset (it has no observation_dataset)")
+        raise SettingError("env", env.name, "this environment makes no observation dataset")
     kind, data = made
     return save_dataset(path, data, {"kind": kind, "seed": seed, "env": env.name, "env_config": asdict(env.config)})
