@@ -82,11 +82,15 @@ build-figures: $(REPORT)
 $(DATASET): $(PROFILE_FILE) | $(STAMP)
 	$(TIMED) $(IMGEP) dataset --env arm2balls --n $(DATASET_N) --seed 0 --out $@ --overwrite
 
-# one torch thread per training, whatever -j says: the weights depend on the thread count
+# One torch thread per training, whatever -j says: the weights depend on the thread count. The dataset's last
+# VALIDATION_N images are never trained on: each epoch records the held-out loss on them, and the VAE keeps, of
+# VAE_CANDIDATES trainings (seeds 0, 1, ...), the one with the lowest held-out loss (images only, never positions).
 $(D)/models/vae.npz: $(DATASET) $(PROFILE_FILE)
-	$(TIMED) $(IMGEP) train-vae --data $< --preset vae --epochs $(VAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
+	$(TIMED) $(IMGEP) train-vae --data $< --preset vae --epochs $(VAE_EPOCHS) --threads 1 --seed 0 \
+	  --validation $(VALIDATION_N) --candidates $(VAE_CANDIDATES) --out $@ --overwrite --no-progress
 $(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
-	$(TIMED) $(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 --out $@ --overwrite --no-progress
+	$(TIMED) $(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 \
+	  --validation $(VALIDATION_N) --out $@ --overwrite --no-progress
 
 # A campaign checks every run on each build (FORCE) and re-runs the missing, corrupt or stale ones; campaign.json
 # is rewritten only when what it lists changes, so a re-run that restores identical data rebuilds nothing after it.
@@ -136,7 +140,8 @@ R := $(DATA)/robot
 ROBOT_SEEDS ?= 0 1 2 3 4 5 6 7
 ROBOT_EPISODES ?= 5000
 ROBOT_DATASET_N ?= 10000
-# 3,130 steps of 32: the robot VAE redraws the ball after about 1,500 (the robot's images are simpler than Arm-2-Balls')
+# 3,130 steps of 32: the robot VAE redraws the ball after about 1,500 (the robot's images are simpler than Arm-2-Balls').
+# It keeps the recipe the archive was made with (today's initialisation, no KL warm-up: imgep.algorithms.ONLINE_RECIPE)
 ROBOT_VAE_EPOCHS ?= 10
 # the longest runs first (Online trains its own VAE), the shortest last, so that the two job slots end together
 ROBOT_ALGOS := rge-online rge-vae rge-efr rpe
@@ -167,7 +172,7 @@ $(R)/datasets/arena.npz: | $(STAMP)
 	$(ROBOT_TIMED) $(IMGEP) dataset --env ergojr-sim --n $(ROBOT_DATASET_N) --seed 0 --out $@ --overwrite
 $(R)/models/robot-vae.npz: $(R)/datasets/arena.npz
 	$(ROBOT_TIMED) $(IMGEP) train-vae --data $< --preset vae --architecture darlacnn --epochs $(ROBOT_VAE_EPOCHS) \
-	  --threads 1 --seed 0 --out $@ --overwrite --no-progress
+	  --init pytorch --anneal-steps 1 --threads 1 --seed 0 --out $@ --overwrite --no-progress
 $(R)/runs/rpe-s%/done: | $(STAMP)
 	$(call capture,rpe)
 $(R)/runs/rge-efr-s%/done: | $(STAMP)
@@ -185,7 +190,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff format --check src tests benchmarks tools
 
 bench: $(STAMP)
-	$(PY) benchmarks/bench.py $(wildcard $(DATA)/paper/models/vae.npz)
+	$(PY) benchmarks/bench.py $(wildcard $(DATA)/paper/models/vae.npz $(DATA)/paper/models/betavae.npz)
 	$(PY) benchmarks/robot.py
 	$(PY) benchmarks/dxl.py
 	$(PY) benchmarks/pipeline.py

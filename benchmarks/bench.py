@@ -11,6 +11,7 @@ import math
 import sys
 import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 
@@ -45,18 +46,41 @@ def bench_render(n: int = 10_000, *, seed: int = 0) -> float:
     return n / best
 
 
-def bench_training(n_images: int = 4096, *, seed: int = 0) -> dict[str, float]:
-    """Training throughput in images/s on one core: one epoch of the VAE recipe, in bfloat16 and in float32."""
+def bench_training(n_images: int = 2048, *, seed: int = 0) -> list[dict]:
+    """Training throughput of the VAE recipe: one epoch per setting (threads, batch size, precision), in images/s
+    and images/s per core. bfloat16 trains on a quarter of the images: without bf16 instructions (AVX2) it is
+    about 7 times slower than float32."""
     from imgep.vae import preset, train_vae
 
     images = uniform_renders(n_images, seed)
-    rates = {}
-    for precision in ("bfloat16", "float32"):
-        seconds: list[float] = []
-        config = preset("vae", epochs=1, threads=1, precision=precision)
-        train_vae(images, config, seed=seed, progress=lambda stats, s=seconds: s.append(stats["seconds"]))
-        rates[precision] = n_images / seconds[0]
-    return rates
+    rows = []
+    for threads in (1, 2):
+        for batch in (32, 64):
+            for precision in ("float32", "bfloat16"):
+                seconds: list[float] = []
+                few = images if precision == "float32" else images[: n_images // 4]
+                config = preset("vae", epochs=1, threads=threads, batch_size=batch, precision=precision)
+                train_vae(few, config, seed=seed, progress=lambda stats, s=seconds: s.append(stats["seconds"]))
+                rate = len(few) / seconds[0]
+                rows.append({"threads": threads, "batch": batch, "precision": precision, "rate": rate,
+                             "per_core": rate / threads})  # fmt: skip
+    return rows
+
+
+def print_training_rates(model_paths: list[str]) -> None:
+    """The training rates, and the wall time each built model's training took (its file records it)."""
+    from imgep.formats.model import load_vae
+    from imgep.vae import PRESETS
+
+    for row in bench_training():
+        recipe = " (the recipe)" if (row["batch"], row["precision"]) == (PRESETS["vae"].batch_size, "float32") else ""
+        label = f"VAE training, {row['threads']} thread(s), batch {row['batch']}, {row['precision']}"
+        print(f"{label:52s} {row['rate']:7,.0f} images/s, {row['per_core']:5,.0f} per core{recipe}")
+    for path in model_paths:
+        training = load_vae(path).training
+        minutes, threads = training["wall_seconds"] / 60, training["threads"]
+        print(f"{'built model ' + path:52s} {minutes:7.1f} min of training, {threads} thread(s), "
+              f"{training['steps']:,} steps of the chosen model")  # fmt: skip
 
 
 def explorer(algo: str, episodes: int, seed: int, env: Arm2Balls | None = None, **goal_space_kwargs) -> Explorer:
@@ -98,10 +122,6 @@ def learned_goal_space_rates(model_path: str | None) -> None:
     from imgep.formats.model import load_vae
     from imgep.vae import preset, train_vae
 
-    for precision, rate in bench_training().items():
-        label = f"VAE training, 1 core, {precision}"
-        verdict = "ok" if rate >= 1000 else "BELOW TARGET"
-        print(f"{label:34s} {rate:10,.0f}/s {'':>10s} {'1,000/s':>8s}  {verdict}  (the recipe: batch 32)")
     if model_path:
         model, origin = load_vae(model_path), model_path
     else:  # speed does not depend on how well the model is trained
@@ -144,7 +164,9 @@ def main() -> None:
     for algo in ("rpe", "rge-efr"):
         small, large = memory_per_episode(algo, 5_000), memory_per_episode(algo, 40_000)
         print(f"{'peak memory/episode ' + algo:34s} {small:8,.0f} B at 5k, {large:,.0f} B at 40k episodes")
-    learned_goal_space_rates(sys.argv[1] if len(sys.argv) > 1 else None)
+    models = sys.argv[1:]  # the build's model files, where there are any (make bench passes them)
+    print_training_rates(models)
+    learned_goal_space_rates(next((m for m in models if Path(m).name == "vae.npz"), None))
     print(f"(numpy {np.__version__}; EFR rates are best of 3 on this machine; authors' learned-goal rate ~160/s)")
 
 

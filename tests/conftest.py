@@ -29,11 +29,12 @@ def uniform_data() -> dict[str, np.ndarray]:
 def small_vae(uniform_data):
     """A VAE trained briefly on ``uniform_data`` (about 10 s on 2 cores): crude, but its latents carry the ball.
 
-    Large batches from the mean-colour output bias draw the ball within 200 steps; the recipe needs thousands.
+    Large batches from the mean-colour output bias draw the ball within 200 steps; the recipe needs thousands (and
+    its KL warm-up would still be at 7 % of its weight here, so this model has none).
     """
     from imgep.vae import preset, train_vae
 
-    config = preset("vae", epochs=12, batch_size=128, output_bias_init=True)
+    config = preset("vae", epochs=12, batch_size=128, output_bias_init=True, init="pytorch", anneal_steps=1)
     return train_vae(uniform_data["images"], config, seed=0)
 
 

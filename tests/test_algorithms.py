@@ -64,7 +64,7 @@ def test_each_family_builds_its_goal_space():
     assert (space.sampler_kind, space.bound, space.modular) == ("kde", 2.0, True)
     online = build_goal_space("rge-online", env)
     assert not online.fitted and online.name == "vae-online"
-    assert online.train_config == preset("vae", epochs=algorithms.ONLINE_EPOCHS)
+    assert online.train_config == preset("vae", epochs=algorithms.ONLINE_EPOCHS, init="pytorch", anneal_steps=1)
     given = preset("vae", epochs=1)
     assert build_goal_space("rge-online", env, train_config=given).train_config is given
 

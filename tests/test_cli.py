@@ -191,6 +191,35 @@ def test_dataset_train_and_explore_with_a_vae(tmp_path):
     assert history["encoding"].shape == (450, 6) and not np.isnan(history["encoding"]).any()
 
 
+def test_train_vae_holds_out_images_and_chooses_among_candidates_by_their_loss(tmp_path):
+    from imgep.formats.model import load_vae
+
+    data, model = tmp_path / "d.npz", tmp_path / "vae.npz"
+    assert imgep("dataset", "--n", 160, "--seed", 1, "--out", data).returncode == 0
+    flags = ("--epochs", 2, "--batch-size", 64, "--threads", 1, "--validation", 32, "--candidates", 2)
+    done = imgep("train-vae", "--data", data, *flags, "--select-epoch", 1, "--init", "pytorch-2018", "--seed", 4,
+                 "--out", model)  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    training = load_vae(model).training
+    assert training["n_images"] == 128 and training["validation_images"] == 32
+    assert [c["seed"] for c in training["selection"]["candidates"]] == [4, 5]
+    assert f"chose seed {training['seed']} by held-out loss at epoch 1" in done.stdout
+    assert load_vae(model).config.init == "pytorch-2018"
+    bad = {
+        ("--candidates", 2): "--candidates needs held-out images to choose by: give --validation N",
+        ("--validation", 160): "--validation 160: the dataset",
+        ("--select-epoch", 1): "--select-epoch chooses among candidates: give --candidates K",
+        ("--candidates", 2, "--validation", 8, "--select-epoch", 3): "--select-epoch 3: more than the training's 1",
+        ("--init", "xavier"): "argument --init: invalid choice",
+    }
+    for flags, message in bad.items():
+        out = tmp_path / "m.npz"
+        done = imgep("train-vae", "--data", data, "--epochs", 1, *flags, "--out", out)
+        lines = done.stderr.strip().splitlines()
+        assert done.returncode == 2 and len(lines) == 1 and message in lines[0], (flags, done.stderr)
+        assert not out.exists()
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

@@ -312,3 +312,16 @@ def test_robot_claims_on_a_failing_robot_vae_are_undecided(tmp_path):
     assert "**undecided**" not in efr_row or "fewer than 8 runs" in efr_row
     assert "redraws the ball in 400 of 1000 held-out images" in text
     assert "redraw the ball in 50% of 1000 of those images" in text
+
+
+def test_the_report_says_how_a_model_was_chosen_among_candidates():
+    from imgep.report import _selection_lines
+
+    selection = {"candidates": [{"seed": 0, "loss": 431.2}, {"seed": 1, "loss": 176.9}], "select_epoch": 20,
+                 "validation_images": 1000, "chosen_seed": 1}  # fmt: skip
+    goal = {"models": {"vae": {"training": {"selection": selection}}, "betavae": {"training": {}}}}
+    lines = _selection_lines(goal)
+    assert lines[-1] == "" and len(lines) == 2
+    assert lines[0] == ("- `vae`: chosen among 2 trainings by the held-out loss on 1000 images never trained on, "
+                        "after epoch 20 (seed 0 431.2, seed 1 176.9 nats per image): seed 1.")  # fmt: skip
+    assert _selection_lines({"models": {"betavae": {"training": {}}}}) == [] == _selection_lines(None)

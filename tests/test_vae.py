@@ -71,6 +71,21 @@ def test_building_does_not_touch_the_global_generator():
     assert torch.equal(torch.random.get_rng_state(), state)
 
 
+def test_the_2018_rule_narrows_only_the_transposed_convolutions_fan_in():
+    today = vae.build_network(Architecture(), torch.Generator().manual_seed(0), "pytorch").state_dict()
+    legacy = vae.build_network(Architecture(), torch.Generator().manual_seed(0), "pytorch-2018").state_dict()
+    keys = list(today)
+    assert keys[-2:] == ["decoder.11.weight", "decoder.11.bias"]  # the last layer, 32 -> 3 channels
+    for key in keys[:-2]:  # the same draws: square transposed convolutions have one fan-in under both rules
+        assert torch.equal(today[key], legacy[key]), key
+    today_bound, legacy_bound = 1 / np.sqrt(3 * 16), 1 / np.sqrt(32 * 16)  # fan-in: out / in channels x 4 x 4
+    for key in keys[-2:]:  # the same uniform draws, scaled to the narrower bound
+        assert torch.allclose(legacy[key], today[key] * (legacy_bound / today_bound), rtol=1e-5, atol=1e-7)
+    assert legacy_bound * 0.95 < legacy[keys[-2]].abs().max() <= legacy_bound
+    with pytest.raises(ValueError, match=r"init must be one of \['pytorch', 'pytorch-2018'\]"):
+        VAEConfig(init="xavier")
+
+
 def test_architecture_is_checked():
     with pytest.raises(ValueError, match="unknown name 'mlp'"):
         Architecture(name="mlp")
@@ -127,6 +142,7 @@ def test_kl_divergence():
 def test_presets():
     recipe = vae.preset("vae")
     assert (recipe.batch_size, recipe.lr, recipe.precision, recipe.output_bias_init) == (32, 1e-3, "float32", False)
+    assert (recipe.init, recipe.anneal_steps, recipe.epochs) == ("pytorch-2018", 3130, 20)  # the robust recipe
     assert vae.preset("vae", epochs=2).epochs == 2
     beta = vae.preset("betavae", epochs=3)
     assert (beta.beta, beta.epochs) == (4.0, 3) and beta.capacity_max > 0 and beta.capacity_steps > 1
@@ -245,6 +261,50 @@ def test_training_records_the_kind_of_its_config_or_the_one_given_and_not_in_the
         vae.train_vae(few, VAEConfig(epochs=1), seed=0, kind="gan")
     with pytest.raises(ValueError, match="model kind must be one of"):
         TrainedVAE(plain.network, plain.config, {}, kind="beta")
+
+
+def test_held_out_loss_is_recorded_each_epoch_and_leaves_the_training_alone(images):
+    config = VAEConfig(epochs=2, batch_size=64, threads=1)
+    watched = vae.train_vae(images[:128], config, seed=3, validation=images[128:192])
+    plain = vae.train_vae(images[:128], config, seed=3)
+    assert watched.fingerprint == plain.fingerprint and watched.training["validation_images"] == 64
+    assert [e["loss"] for e in watched.training["history"]] == [e["loss"] for e in plain.training["history"]]
+    last = watched.training["history"][-1]["validation"]
+    # the objective on the held-out images: with β 1 and no capacity, reconstruction + KL of the posterior mean
+    expected = reconstruction_quality(watched, images[128:192])["bce"]
+    assert last["reconstruction"] == pytest.approx(expected, rel=1e-6)
+    assert last["kl"] == pytest.approx(watched.kl_per_latent(images[128:192]).sum(), rel=1e-5)
+    assert last["loss"] == pytest.approx(last["reconstruction"] + last["kl"], rel=1e-9)
+    assert len(last["kl_per_latent"]) == 10 and "validation" not in plain.training["history"][-1]
+
+
+def test_selection_keeps_the_lowest_held_out_loss_and_is_that_seeds_training(images):
+    config = VAEConfig(epochs=2, batch_size=64, threads=1)
+    train, held_out = images[:128], images[128:192]
+    chosen = vae.train_vae_selected(train, config, seeds=[5, 6, 7], validation=held_out, select_epoch=1)
+    selection = chosen.training["selection"]
+    scores = {c["seed"]: c["loss"] for c in selection["candidates"]}
+    assert list(scores) == [5, 6, 7] and len(set(scores.values())) == 3
+    assert selection["chosen_seed"] == chosen.training["seed"] == min(scores, key=scores.get)
+    assert selection["select_epoch"] == 1 and selection["validation_images"] == 64
+    alone = vae.train_vae(train, config, seed=chosen.training["seed"], validation=held_out)
+    assert alone.fingerprint == chosen.fingerprint and alone.training["history"] == [
+        {k: v for k, v in e.items() if k != "seconds"} | {"seconds": alone.training["history"][i]["seconds"]}
+        for i, e in enumerate(chosen.training["history"])
+    ]
+    for seed in (5, 6, 7):  # each recorded score is that seed's held-out loss after the selection epoch
+        one = vae.train_vae(train, VAEConfig(epochs=1, batch_size=64, threads=1), seed=seed, validation=held_out)
+        assert one.training["history"][0]["validation"]["loss"] == scores[seed]
+
+
+def test_selection_needs_held_out_images_and_a_selection_epoch_within_the_training(images):
+    config = VAEConfig(epochs=2, batch_size=64, threads=1)
+    with pytest.raises(ValueError, match="at least one held-out image"):
+        vae.train_vae_selected(images[:64], config, seeds=[0, 1], validation=images[:0])
+    with pytest.raises(ValueError, match=r"select_epoch must be an integer in \[1, 2\], got 3"):
+        vae.train_vae_selected(images[:64], config, seeds=[0, 1], validation=images[64:70], select_epoch=3)
+    with pytest.raises(ValueError, match="distinct seeds"):
+        vae.train_vae_selected(images[:64], config, seeds=[1, 1], validation=images[64:70])
 
 
 def test_bfloat16_training_is_deterministic_and_differs_from_float32(images):

@@ -1,5 +1,9 @@
 # `make figures PROFILE=tiny`: the whole DAG on the least data that exercises it (the tests run it).
-DATASET_N := 256
+# renders; the last VALIDATION_N are held out of every training (the held-out loss), and the VAE is chosen
+# among VAE_CANDIDATES trainings (seeds 0, 1, ...) by its held-out loss
+DATASET_N := 288
+VALIDATION_N := 32
 VAE_EPOCHS := 2
+VAE_CANDIDATES := 2
 BETAVAE_EPOCHS := 2
 CAMPAIGNS := sim

@@ -40,10 +40,14 @@ class Algorithm:
         return ExploreConfig(episodes=episodes, **settings)
 
 
-# Epochs of the Online VAE on its 2000 bootstrap images with the 'vae' recipe (63 steps of 32 an epoch, 2,520 steps
-# in all, past the 1,300 to 2,500 steps after which the pre-trained VAE draws both objects): a whole 10,000-episode
-# Online run then takes under 2 minutes on one core; the pre-trained VAE gets 25 epochs of 10,000 (7,825 steps).
+# Epochs of the Online VAE on its 2000 bootstrap images (63 steps of 32 an epoch, 2,520 steps in all, past the 1,300
+# to 2,500 steps after which a VAE of ONLINE_RECIPE drew both objects on 10,000 images where it did): a whole
+# 10,000-episode Online run then takes under 2 minutes on one core.
 ONLINE_EPOCHS = 40
+# The Online VAEs (simulation and robot) keep the recipe they were settled with: PyTorch's initialisation of today and
+# no KL warm-up. The pre-trained recipe's warm-up (3,130 steps) is longer than an Online VAE's whole training (2,520
+# steps in simulation, 1,260 on the robot), and neither it nor the 2018 initialisation was tried on 2,000 images.
+ONLINE_RECIPE = {"init": "pytorch", "anneal_steps": 1}
 MODEL_KINDS = ("vae", "betavae")  # the kinds of trained model: imgep.vae's presets; a model records its kind
 
 ALGORITHMS = {
@@ -165,15 +169,13 @@ def pretrained_goal_space(algo: Algorithm, env: Environment, *, model, train_con
 
 
 def online_goal_space(algo: Algorithm, env: Environment, *, model, train_config, sampler, bound) -> GoalSpace:
-    """RGE-Online: a VAE trained on the run's own bootstrap with ``train_config`` (default: the 'vae' preset for
-    ``ONLINE_EPOCHS`` epochs); a ``model`` given is not used."""
+    """RGE-Online: a VAE trained on the run's own bootstrap with ``train_config`` (default: ``online_train_config``);
+    a ``model`` given is not used."""
     from imgep.goalspaces import LearnedGoalSpace
 
     _require_observations(algo, env)
     if train_config is None:
-        from imgep.vae import preset
-
-        train_config = preset("vae", epochs=ONLINE_EPOCHS)
+        train_config = online_train_config()
     return LearnedGoalSpace(env, None, sampler=sampler, bound=bound, train_config=train_config, name="vae-online")
 
 
@@ -218,8 +220,14 @@ def robot_explore_config(algo: str, episodes: int, **settings):
     return get_algorithm(algo).explore_config(episodes, **settings)
 
 
-def robot_train_config(**overrides):
-    """The VAE recipe for the robot's goal spaces: the 'vae' preset on the robot network (darlacnn), one thread."""
+def online_train_config(**overrides):
+    """The Online VAE's training: the 'vae' preset with ``ONLINE_RECIPE``, for ``ONLINE_EPOCHS`` epochs."""
     from imgep.vae import preset
 
-    return preset("vae", **{"epochs": ROBOT_ONLINE_EPOCHS, "architecture": "darlacnn", "threads": 1, **overrides})
+    return preset("vae", **{"epochs": ONLINE_EPOCHS, **ONLINE_RECIPE, **overrides})
+
+
+def robot_train_config(**overrides):
+    """The VAE recipe for the robot's Online goal space: ``online_train_config`` on the robot network (darlacnn) for
+    ``ROBOT_ONLINE_EPOCHS`` epochs, one thread."""
+    return online_train_config(**{"epochs": ROBOT_ONLINE_EPOCHS, "architecture": "darlacnn", "threads": 1, **overrides})

@@ -36,6 +36,7 @@ from imgep.explorer import ExploreConfig
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
 
 ARCHITECTURES = ("cnn", "darlacnn")  # imgep.vae's, named here so that parsing does not import torch
+INITS = ("pytorch", "pytorch-2018")  # imgep.vae's, likewise
 
 
 def build_parser() -> Parser:
@@ -89,6 +90,30 @@ def build_parser() -> Parser:
         help="iterations of the plain VAE objective before β and the capacity apply",
     )
     tv.add_argument("--precision", choices=("float32", "bfloat16"), help="compute type of the training steps")
+    tv.add_argument(
+        "--init",
+        choices=INITS,
+        help="initialisation rule: pytorch (today's default) or pytorch-2018 (the authors' PyTorch: the decoder's "
+        "last layer 3.3 times narrower)",
+    )
+    tv.add_argument(
+        "--validation",
+        type=non_negative_int,
+        default=0,
+        help="hold out the dataset's last N images: never trained on, they give the held-out loss recorded each "
+        "epoch (default: 0, train on all)",
+    )
+    tv.add_argument(
+        "--candidates",
+        type=positive_int,
+        default=1,
+        help="train seeds SEED .. SEED+K-1 and keep the lowest held-out loss (needs --validation; default: 1)",
+    )
+    tv.add_argument(
+        "--select-epoch",
+        type=positive_int,
+        help="compare the candidates after this many epochs and finish only the chosen one (default: the last)",
+    )
     tv.add_argument("--epochs", type=positive_int)
     tv.add_argument("--lr", type=positive_float)
     tv.add_argument("--batch-size", type=positive_int)
@@ -229,7 +254,7 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
             raise UsageError(f"--pin-numerics {exc}") from None
     from imgep.formats.dataset import DatasetFormatError, load_dataset
     from imgep.formats.model import save_vae
-    from imgep.vae import PRESETS, train_vae
+    from imgep.vae import PRESETS, train_vae, train_vae_selected
 
     refuse_existing(args.out, args.overwrite)
     try:
@@ -241,23 +266,58 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
         "capacity_steps": args.capacity_steps, "capacity_start": args.capacity_start,
         "anneal_steps": args.anneal_steps, "pretrain_steps": args.pretrain_steps, "precision": args.precision,
         "epochs": args.epochs, "lr": args.lr, "batch_size": args.batch_size, "threads": args.threads,
-        "architecture": args.architecture,
+        "architecture": args.architecture, "init": args.init,
     }  # fmt: skip
     config = replace(PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None})
-    with epoch_bar(config.epochs, enabled=not args.no_progress) as progress:
-        model = train_vae(data["images"], config, seed=args.seed, progress=progress)
+    images, validation = _split_validation(data["images"], args, config.epochs)
+    select = args.select_epoch or config.epochs
+    total = config.epochs + (args.candidates - 1) * select
+    with epoch_bar(total, enabled=not args.no_progress) as progress:
+        if args.candidates == 1:
+            model = train_vae(images, config, seed=args.seed, progress=progress, validation=validation)
+        else:
+            seeds = range(args.seed, args.seed + args.candidates)
+            model = train_vae_selected(
+                images, config, seeds=seeds, validation=validation, select_epoch=select, progress=progress
+            )
     save_vae(args.out, model)
-    last = model.training["history"][-1]
-    print(
-        f"{args.preset} β={config.beta} on {len(data['images'])} images, {config.epochs} epochs: "
-        f"loss {last['loss']:.2f} "
-        f"(reconstruction {last['reconstruction']:.2f}, KL {last['kl']:.2f}) -> {args.out}"
-    )
+    _print_training(args, config, model)
     return 0
 
 
+def _split_validation(images, args: argparse.Namespace, epochs: int):
+    """(training images, held-out images or None): the dataset's last ``--validation`` images are held out; the
+    selection flags are checked against them and the ``epochs`` of the training."""
+    n = args.validation
+    if args.candidates > 1 and n == 0:
+        raise UsageError("--candidates needs held-out images to choose by: give --validation N")
+    if args.select_epoch is not None and args.candidates == 1:
+        raise UsageError("--select-epoch chooses among candidates: give --candidates K (K > 1)")
+    if args.select_epoch is not None and args.select_epoch > epochs:
+        raise UsageError(f"--select-epoch {args.select_epoch}: more than the training's {epochs} epochs (--epochs)")
+    if n >= len(images):
+        raise UsageError(f"--validation {n}: the dataset {args.data} has only {len(images)} images")
+    return (images[: len(images) - n], images[len(images) - n :]) if n else (images, None)
+
+
+def _print_training(args: argparse.Namespace, config, model) -> None:
+    training = model.training
+    last = training["history"][-1]
+    line = (
+        f"{args.preset} β={config.beta} on {training['n_images']} images, {config.epochs} epochs: "
+        f"loss {last['loss']:.2f} (reconstruction {last['reconstruction']:.2f}, KL {last['kl']:.2f})"
+    )
+    if "validation" in last:
+        line += f", held-out loss {last['validation']['loss']:.2f}"
+    if "selection" in training:
+        selection = training["selection"]
+        scores = ", ".join(f"seed {c['seed']}: {c['loss']:.1f}" for c in selection["candidates"])
+        line += f"; chose seed {training['seed']} by held-out loss at epoch {selection['select_epoch']} ({scores})"
+    print(f"{line} -> {args.out}")
+
+
 class epoch_bar(progress_bar):
-    """A per-epoch tqdm bar showing the losses; the callback takes the epoch's dict of losses."""
+    """A per-epoch tqdm bar showing the seed and the losses; the callback takes the epoch's dict of losses."""
 
     unit = "epoch"
 
@@ -268,9 +328,11 @@ class epoch_bar(progress_bar):
 
         def on_epoch(stats: dict) -> None:
             self.bar.set_postfix(
-                loss=f"{stats['loss']:.1f}", rec=f"{stats['reconstruction']:.1f}", kl=f"{stats['kl']:.2f}"
-            )
-            update(stats["epoch"])
+                seed=stats["seed"], loss=f"{stats['loss']:.1f}", rec=f"{stats['reconstruction']:.1f}",
+                kl=f"{stats['kl']:.2f}", **({"held_out": f"{stats['validation']['loss']:.1f}"}
+                                            if "validation" in stats else {}),
+            )  # fmt: skip
+            update(self.bar.n + 1)  # epochs of every candidate, in the order they run
 
         return on_epoch
 

@@ -60,9 +60,7 @@ def reconstruction_quality(model, images: np.ndarray, batch: int = 1024) -> dict
     bce = 0.0
     for start in range(0, len(images), batch):
         chunk = images[start : start + batch]
-        logits = model.logits(chunk).astype(np.float64)  # (B, C, H, W)
-        target = chunk.transpose(0, 3, 1, 2) / 255.0
-        bce += float((np.logaddexp(0.0, logits) - logits * target).sum())
+        bce += bernoulli_nll(model.logits(chunk), chunk)
     recon = model.reconstruct(images)
     report: dict = {"images": len(images), "bce": bce / max(len(images), 1)}
     for name in ("ball", "distractor"):
@@ -72,6 +70,13 @@ def reconstruction_quality(model, images: np.ndarray, batch: int = 1024) -> dict
         error = error[np.isfinite(error)]
         report[name] = {"visible": int(visible.sum()), "reconstructed": int(error.size), **_distance_stats(error)}
     return report
+
+
+def bernoulli_nll(logits: np.ndarray, images: np.ndarray) -> float:
+    """Summed Bernoulli negative log-likelihood (nats) of uint8 images (N, H, W, C) under logits (N, C, H, W)."""
+    logits = logits.astype(np.float64)
+    target = images.transpose(0, 3, 1, 2) / 255.0
+    return float((np.logaddexp(0.0, logits) - logits * target).sum())
 
 
 def _distance_stats(error: np.ndarray) -> dict:

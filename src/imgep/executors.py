@@ -109,9 +109,9 @@ def execute(task_dict: dict) -> dict:
 def _train_config(task: RunTask):
     if task.online_epochs is None:
         return None
-    from imgep.vae import preset
+    from imgep.algorithms import online_train_config
 
-    return preset("vae", epochs=task.online_epochs, threads=task.threads)
+    return online_train_config(epochs=task.online_epochs, threads=task.threads)
 
 
 def _summary(task: RunTask, record: dict) -> dict:

@@ -276,6 +276,7 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
         "",
         _models_table(goal, loaded),
         "",
+        *_selection_lines(goal),
         *sections,
         *claims["report"].get("notes", []),
         "",
@@ -436,6 +437,21 @@ def _models_table(goal: dict | None, campaigns: list[dict]) -> str:
                     lines.append(f"| {algo} ({results['campaign']}, {controller}), {len(models)} runs | {scored} | "
                                  f"{ball:.0%} (mean) | {distractor:.0%} (mean) | | | | |")  # fmt: skip
     return "\n".join(lines)
+
+
+def _selection_lines(goal: dict | None) -> list[str]:
+    """How each model was chosen, where it was chosen among candidate trainings: every seed tried, its held-out loss
+    (images only), and the one kept."""
+    lines = []
+    for name, model in (goal or {}).get("models", {}).items():
+        selection = model["training"].get("selection")
+        if selection:
+            tried = ", ".join(f"seed {c['seed']} {c['loss']:.1f}" for c in selection["candidates"])
+            n, epoch, chosen = len(selection["candidates"]), selection["select_epoch"], selection["chosen_seed"]
+            lines.append(f"- `{name}`: chosen among {n} trainings by the held-out loss on "
+                         f"{selection['validation_images']} images never trained on, after epoch {epoch} "
+                         f"({tried} nats per image): seed {chosen}.")  # fmt: skip
+    return [*lines, ""] if lines else []
 
 
 def _sampling(space: dict | None) -> str:

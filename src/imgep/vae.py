@@ -29,7 +29,7 @@ import json
 import math
 import os
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -39,14 +39,14 @@ import torch.nn.functional as F
 import torch.utils.deterministic
 from torch import nn
 
-from imgep.diagnostics import reconstruction_quality
+from imgep.diagnostics import bernoulli_nll, reconstruction_quality
 from imgep.fileio import fingerprint_images
 from imgep.numerics import numerics_platform
 
 __all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "ConvVAE", "TrainedVAE", "VAEConfig",
            "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
-           "check_kind", "config_kind", "default_threads", "kl_divergence", "kl_schedule", "preset", "train_vae",
-           "weights_fingerprint"]  # fmt: skip
+           "Training", "check_kind", "config_kind", "default_threads", "kl_divergence", "kl_schedule", "preset",
+           "train_vae", "train_vae_selected", "validation_loss", "weights_fingerprint"]  # fmt: skip
 
 # The authors' two networks (spec section 4.1), as conv channels and MLP widths: 'cnn' (the simulation's, 438,263
 # parameters) and 'darlacnn' (the robot's, 511,575): encoder convolutions, encoder hidden layers, decoder hidden
@@ -57,6 +57,7 @@ LAYOUTS = {
 }
 ARCHITECTURES = tuple(LAYOUTS)
 PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # the training compute type (weights stay float32)
+INITS = ("pytorch", "pytorch-2018")  # initialisation rules: today's PyTorch default, and the authors' (2018)
 _ENCODE_BATCH = 64  # images per encoding batch: small enough to stay in cache (about 1.7x faster per image than 1024)
 _SMALL_BATCH = 16  # batches up to this size are encoded on one thread
 _QUALITY_IMAGES = 1000  # training images on which the recorded reconstruction quality is measured
@@ -130,7 +131,10 @@ class VAEConfig:
     ball, about 2.6 times the distractor's pixel mass, takes every latent (the distractor is redrawn in 0.3 % of
     held-out images with it, 98 % without, all else equal).  ``precision`` is the compute type of the training
     steps: ``"bfloat16"`` runs the convolutions under CPU autocast (about 1.7 times faster where the CPU has bf16
-    instructions), with float32 weights, optimiser and loss; encoding is always float32.
+    instructions), with float32 weights, optimiser and loss; encoding is always float32.  ``init`` is the rule of
+    the initial weights' bounds (``INITS``): "pytorch" is today's, "pytorch-2018" the one PyTorch had when the authors
+    trained (it takes a transposed convolution's fan-in from its input channels, so the decoder's last layer,
+    32 -> 3 channels, starts 3.3 times narrower; every other layer is the same).
     """
 
     latents: int = 10
@@ -147,6 +151,7 @@ class VAEConfig:
     architecture: str = "cnn"
     output_bias_init: bool = False
     precision: str = "float32"
+    init: str = "pytorch"
 
     def __post_init__(self) -> None:
         for field in ("latents", "capacity_steps", "anneal_steps", "batch_size", "epochs"):
@@ -155,6 +160,8 @@ class VAEConfig:
                 raise ValueError(f"VAEConfig: {field} must be a positive integer, got {value!r}")
         if not _is_int(self.pretrain_steps) or self.pretrain_steps < 0:
             raise ValueError(f"VAEConfig: pretrain_steps must be an integer >= 0, got {self.pretrain_steps!r}")
+        if self.init not in INITS:
+            raise ValueError(f"VAEConfig: init must be one of {list(INITS)}, got {self.init!r}")
         if self.precision not in PRECISIONS:
             raise ValueError(f"VAEConfig: precision must be one of {list(PRECISIONS)}, got {self.precision!r}")
         for field in ("beta", "capacity_max", "capacity_start"):
@@ -182,17 +189,19 @@ class VAEConfig:
 
 
 # The training recipes, settled by the recipe search in the README ("Learned goal spaces"), measured on 1,000
-# held-out renders after training on the 10,000-image uniform dataset.
-# 'vae': Adam lr 1e-3 on batches of 32 for 25 epochs, from PyTorch's initialisation, in float32. The network sits
-# on the mean-image plateau for 3 to 5 epochs, draws the ball, and the distractor 1 to 4 epochs later: on training
-# seeds 0 to 4 alike. Batches of 128, the mean-colour output bias, and bfloat16 compute each made some or all seeds
-# learn the ball alone.
+# held-out renders after training on 10,000 uniform renders.
+# 'vae': Adam lr 1e-3 on batches of 32 for 20 epochs, in float32, from the initialisation of the authors' PyTorch
+# (2018) and with a KL warm-up over the first 3,130 steps (10 epochs of 10,000 images). Without the warm-up the
+# network sits on the mean-image plateau for 5 epochs or more and leaves it drawing either both objects or the ball
+# alone for good; with it, it draws the ball within 5 epochs, and the distractor by epoch 10 to 15 on most seeds
+# (README, "The training recipes": seed 0 draws the ball alone at 1 and 2 threads). Which seeds fail depends on the
+# seed far more than on the thread count, so a build trains two candidates and keeps the lower held-out loss.
 # 'betavae': β = 4 with a capacity ramp to C_max = 13 nats over 10,000 steps (about the 12-13 nats of the
 # authors' β-VAE) and a KL warm-up over the same 10,000 steps, 40 epochs: both objects are redrawn on seeds 0 to 2,
 # but on entangled latents; no β-VAE recipe tried (β 4 to 30, capacities 8 to 25 nats, ramps, warm-ups, a plain-VAE
 # phase then a shrinking capacity) carried the two objects on separate latents.
 PRESETS: dict[str, VAEConfig] = {
-    "vae": VAEConfig(batch_size=32, epochs=25),
+    "vae": VAEConfig(batch_size=32, epochs=20, init="pytorch-2018", anneal_steps=3130),
     "betavae": VAEConfig(
         beta=4.0, capacity_max=13.0, capacity_steps=10000, anneal_steps=10000, batch_size=32, epochs=40
     ),  # fmt: skip
@@ -309,14 +318,17 @@ def _conv_stack(channels: list[int], layer: type[nn.Module], *, final_relu: bool
     return modules
 
 
-def build_network(architecture: Architecture, generator: torch.Generator | None = None) -> ConvVAE:
-    """A network for ``architecture``; initialised from ``generator``, or left uninitialised when it is None.
+def build_network(
+    architecture: Architecture, generator: torch.Generator | None = None, init: str = "pytorch"
+) -> ConvVAE:
+    """A network for ``architecture``; initialised from ``generator`` by the rule ``init`` (``INITS``), or left
+    uninitialised when ``generator`` is None.
 
     The modules are built on the meta device, so building never draws from torch's global generator.
     """
     net = meta_network(architecture).to_empty(device="cpu")
     if generator is not None:
-        _init_weights(net, generator)
+        _init_weights(net, generator, legacy_transposed=init == "pytorch-2018")
     # channels_last makes oneDNN skip layout reorders around every convolution (~15% faster training on CPU)
     return net.to(memory_format=torch.channels_last)
 
@@ -328,16 +340,19 @@ def meta_network(architecture: Architecture) -> ConvVAE:
 
 
 @torch.no_grad()
-def _init_weights(net: nn.Module, generator: torch.Generator) -> None:
+def _init_weights(net: nn.Module, generator: torch.Generator, *, legacy_transposed: bool = False) -> None:
     """PyTorch's default initialisation, drawn from ``generator``.
 
     ``kaiming_uniform_(a=sqrt(5))`` of the weights and the bias rule both reduce to U(-1/sqrt(fan_in), +...), with
-    torch's fan_in = size(1) * kernel area (for transposed convolutions this is out_channels * 16).
+    torch's fan_in = size(1) * kernel area (for transposed convolutions this is out_channels * 16).  With
+    ``legacy_transposed`` a transposed convolution's fan_in is in_channels * 16, as in PyTorch up to 0.4 (2018):
+    its ``_ConvNd.reset_parameters`` multiplied ``in_channels`` by the kernel area for both kinds of convolution.
     """
     for module in net.modules():
         if isinstance(module, (nn.Linear, nn.Conv2d, nn.ConvTranspose2d)):
             weight = module.weight
-            bound = 1.0 / math.sqrt(weight.shape[1] * math.prod(weight.shape[2:]))
+            fan_axis = 0 if legacy_transposed and isinstance(module, nn.ConvTranspose2d) else 1
+            bound = 1.0 / math.sqrt(weight.shape[fan_axis] * math.prod(weight.shape[2:]))
             weight.uniform_(-bound, bound, generator=generator)
             module.bias.uniform_(-bound, bound, generator=generator)
 
@@ -531,54 +546,213 @@ def train_vae(
     seed: int,
     progress: Callable[[dict], None] | None = None,
     kind: str | None = None,
+    validation: np.ndarray | None = None,
 ) -> TrainedVAE:
     """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights
     on one numerics platform (``training["numerics"]`` names it: see ``imgep.numerics``, which can pin torch's).
 
     The model records its ``kind`` ("vae" or "betavae"); by default the one ``config`` trains (``config_kind``).
+    With ``validation`` (uint8 images never trained on), every epoch also records the held-out loss
+    (``validation_loss``): the label-free signal that tells a model stuck on one object from one that draws both.
 
     ``progress`` receives one dict per epoch: epoch (1-based), epochs, loss, reconstruction (BCE per image), kl
-    (per image, nats), kl_weight and capacity (the KL term's, at the epoch's last step), seconds (wall time).
+    (per image, nats), kl_weight and capacity (the KL term's, at the epoch's last step), seconds (wall time), seed,
+    and with ``validation`` the held-out ``validation`` dict.
     """
-    arch = config.network()
-    kind = check_kind(config_kind(config) if kind is None else kind)
-    images = check_image_batch(images, arch.image_size, arch.channels)
-    if len(images) == 0:
-        raise ValueError("images: expected at least one training image, got shape (0, ...)")
-    if not _is_int(seed) or seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    threads = config.threads or default_threads()
-    started = time.perf_counter()
-    with _training_settings(threads):
-        generator = torch.Generator().manual_seed(int(seed))
-        net = build_network(arch, generator)
-        if config.output_bias_init:
-            _init_output_bias(net, images)
-        history = _fit(net, torch.from_numpy(images), config, generator, progress)
-        numerics = numerics_platform(torch=True, onednn_probe=True)  # inside: with the training's thread count
-    model = TrainedVAE(net, config, {}, kind=kind)
-    kl = model.kl_per_latent(images)
-    quality = reconstruction_quality(model, images[:: max(1, len(images) // _QUALITY_IMAGES)][:_QUALITY_IMAGES])
-    model.training = {
-        "seed": int(seed),
-        "threads": threads,
-        "torch_version": torch.__version__,
-        "deterministic": True,
-        "images_sha256": fingerprint_images(images),
-        "n_images": len(images),
-        "epochs": config.epochs,
-        "steps": history[-1]["step"] if history else 0,
-        "beta": config.beta,
-        "capacity_max": config.capacity_max,
-        "capacity_steps": config.capacity_steps,
-        "anneal_steps": config.anneal_steps,
-        "history": [{k: e[k] for k in ("epoch", "loss", "reconstruction", "kl", "seconds")} for e in history],
-        "kl_per_latent": [float(v) for v in kl],
-        "reconstruction_quality": quality,
-        "wall_seconds": time.perf_counter() - started,
-        "numerics": numerics,
-    }
+    training = Training(images, config, seed=seed, validation=validation)
+    while training.epoch < config.epochs:
+        stats = training.run_epoch()
+        if progress is not None:
+            progress(dict(stats))
+    return training.finish(kind)
+
+
+def train_vae_selected(
+    images: np.ndarray,
+    config: VAEConfig,
+    *,
+    seeds: Sequence[int],
+    validation: np.ndarray,
+    select_epoch: int | None = None,
+    progress: Callable[[dict], None] | None = None,
+    kind: str | None = None,
+) -> TrainedVAE:
+    """Train one candidate per seed for ``select_epoch`` epochs (default: all of them), keep the one with the lowest
+    held-out loss on ``validation`` (uint8 images never trained on; the first seed on a tie) and finish its training.
+
+    The chosen model is bit for bit the one ``train_vae`` gives for its seed with the same validation images.  Its
+    ``training["selection"]`` records the rule, every candidate's held-out loss and the chosen seed.  The selection
+    reads images only, never the objects' positions (those are for verifying a goal space, not for choosing it).
+    """
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds: expected distinct seeds, got {seeds}")
+    select_epoch = config.epochs if select_epoch is None else select_epoch
+    if not _is_int(select_epoch) or not 1 <= select_epoch <= config.epochs:
+        raise ValueError(f"select_epoch must be an integer in [1, {config.epochs}], got {select_epoch!r}")
+    if validation is None or len(validation) == 0:
+        raise ValueError("validation: selecting among candidates needs at least one held-out image")
+    candidates = []
+    for seed in seeds:
+        training = Training(images, config, seed=seed, validation=validation)
+        while training.epoch < select_epoch:
+            stats = training.run_epoch()
+            if progress is not None:
+                progress(dict(stats))
+        candidates.append(training)
+    scores = [c.history[-1]["validation"]["loss"] for c in candidates]
+    chosen = candidates[int(np.argmin(scores))]
+    for other in candidates:
+        if other is not chosen:
+            other.release()
+    while chosen.epoch < config.epochs:
+        stats = chosen.run_epoch()
+        if progress is not None:
+            progress(dict(stats))
+    model = chosen.finish(kind)
+    model.training["selection"] = {
+        "rule": "lowest held-out loss (the training objective on validation images, posterior-mean decoding)",
+        "select_epoch": select_epoch,
+        "validation_images": len(validation),
+        "validation_sha256": fingerprint_images(check_image_batch(validation)),
+        "candidates": [
+            {"seed": c.seed, "epoch": select_epoch, **{k: c.history[select_epoch - 1]["validation"][k]
+                                                       for k in ("loss", "reconstruction", "kl")}}
+            for c in candidates
+        ],
+        "chosen_seed": chosen.seed,
+    }  # fmt: skip
     return model
+
+
+class Training:
+    """One training under way: the network, Adam, the seeded generator, the step count and the per-epoch history.
+
+    ``run_epoch`` trains one epoch; ``snapshot`` gives the network as it stands (a copy, to score mid-training);
+    ``finish`` ends the training and returns the model.  Running all epochs is what ``train_vae`` does.
+    """
+
+    def __init__(self, images: np.ndarray, config: VAEConfig, *, seed: int, validation: np.ndarray | None = None):
+        arch = config.network()
+        images = check_image_batch(images, arch.image_size, arch.channels)
+        if len(images) == 0:
+            raise ValueError("images: expected at least one training image, got shape (0, ...)")
+        if not _is_int(seed) or seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        if validation is not None:
+            validation = check_image_batch(validation, arch.image_size, arch.channels)
+        self.images, self.validation, self.config, self.seed = images, validation, config, int(seed)
+        self.threads = config.threads or default_threads()
+        self.started = time.perf_counter()
+        with _training_settings(self.threads):
+            self.generator = torch.Generator().manual_seed(self.seed)
+            self.net = build_network(arch, self.generator, config.init)
+            if config.output_bias_init:
+                _init_output_bias(self.net, images)
+        self.optimiser = torch.optim.Adam(self.net.parameters(), lr=config.lr)
+        self.data = torch.from_numpy(images)
+        self.history: list[dict] = []
+        self.step = 0
+
+    @property
+    def epoch(self) -> int:
+        """Epochs trained so far."""
+        return len(self.history)
+
+    def run_epoch(self) -> dict:
+        """Train one more epoch; returns (and records) its statistics."""
+        config, data = self.config, self.data
+        t0 = time.perf_counter()
+        sums = np.zeros(3)
+        with _training_settings(self.threads):
+            self.net.train()
+            for batch in torch.randperm(len(data), generator=self.generator).split(config.batch_size):
+                self.step += 1
+                terms = _train_step(self.net, self.optimiser, _to_input(data[batch]), config, self.step, self.generator)
+                if not math.isfinite(terms[0]):
+                    raise FloatingPointError(
+                        f"VAE training diverged at epoch {self.epoch + 1}, step {self.step} (loss {terms[0]}); try "
+                        f"a smaller lr than {config.lr}"
+                    )
+                sums += np.asarray(terms) * len(batch)
+            self.net.eval()
+            loss, rec, kl = (sums / len(data)).tolist()
+            weight, target = kl_schedule(self.step, config)
+            stats = {
+                "epoch": self.epoch + 1, "epochs": config.epochs, "step": self.step, "seed": self.seed,
+                "loss": loss, "reconstruction": rec, "kl": kl, "kl_weight": weight, "capacity": target,
+                "seconds": time.perf_counter() - t0,
+            }  # fmt: skip
+            if self.validation is not None:
+                stats["validation"] = validation_loss(self.net, self.validation, config, self.step)
+        self.history.append(stats)
+        return dict(stats)
+
+    def snapshot(self, kind: str | None = None) -> TrainedVAE:
+        """The network as it stands, as a model (a copy: training may go on); its ``training`` is empty."""
+        kind = check_kind(config_kind(self.config) if kind is None else kind)
+        net = build_network(self.config.network())
+        net.load_state_dict(self.net.state_dict())
+        return TrainedVAE(net, self.config, {}, kind=kind)
+
+    def release(self) -> None:
+        """Drop the network and optimiser of a training that will not go on."""
+        self.net = self.optimiser = None
+
+    def finish(self, kind: str | None = None) -> TrainedVAE:
+        """End the training: the model with its training metadata (measured on the training images)."""
+        kind = check_kind(config_kind(self.config) if kind is None else kind)
+        config, images, history = self.config, self.images, self.history
+        with _training_settings(self.threads):
+            numerics = numerics_platform(torch=True, onednn_probe=True)  # with the training's thread count
+        model = TrainedVAE(self.net, config, {}, kind=kind)
+        kl = model.kl_per_latent(images)
+        quality = reconstruction_quality(model, images[:: max(1, len(images) // _QUALITY_IMAGES)][:_QUALITY_IMAGES])
+        kept = ("epoch", "loss", "reconstruction", "kl", "seconds", "validation")
+        model.training = {
+            "seed": self.seed,
+            "threads": self.threads,
+            "torch_version": torch.__version__,
+            "deterministic": True,
+            "images_sha256": fingerprint_images(images),
+            "n_images": len(images),
+            "epochs": config.epochs,
+            "steps": self.step,
+            "beta": config.beta,
+            "capacity_max": config.capacity_max,
+            "capacity_steps": config.capacity_steps,
+            "anneal_steps": config.anneal_steps,
+            "history": [{k: e[k] for k in kept if k in e} for e in history],
+            "kl_per_latent": [float(v) for v in kl],
+            "reconstruction_quality": quality,
+            "wall_seconds": time.perf_counter() - self.started,
+            "numerics": numerics,
+        }
+        if self.validation is not None:
+            model.training["validation_images"] = len(self.validation)
+        return model
+
+
+@torch.inference_mode()
+def validation_loss(net: ConvVAE, images: np.ndarray, config: VAEConfig, step: int) -> dict:
+    """The training objective on held-out uint8 images (N, 64, 64, 3), decoding the posterior mean (no noise):
+    loss = reconstruction + w·|KL − C| with the KL term's weight w and target C at ``step``; all per image (nats),
+    and ``kl_per_latent`` (L,). Reads images only."""
+    bce, kl = 0.0, torch.zeros(net.architecture.latents, dtype=torch.float64)
+    for start in range(0, len(images), _ENCODE_BATCH):
+        chunk = images[start : start + _ENCODE_BATCH]
+        x = _to_input(torch.from_numpy(chunk))
+        mu, logvar = net.encode(x)
+        bce += bernoulli_nll(net.decode(mu).numpy(), chunk)
+        kl += kl_divergence(mu, logvar).sum(0, dtype=torch.float64)
+    n = max(len(images), 1)
+    kl_mean = (kl / n).numpy()
+    weight, target = kl_schedule(step, config)
+    rec, total = bce / n, float(kl_mean.sum())
+    return {
+        "loss": rec + weight * abs(total - target), "reconstruction": rec, "kl": total,
+        "kl_per_latent": [round(float(v), 6) for v in kl_mean],
+    }  # fmt: skip
 
 
 @torch.no_grad()
@@ -587,49 +761,6 @@ def _init_output_bias(net: ConvVAE, images: np.ndarray) -> None:
     mean = images.reshape(-1, images.shape[-1]).mean(axis=0, dtype=np.float64) / 255.0
     mean = np.clip(mean, 1e-4, 1.0 - 1e-4)
     net.decoder[-1].bias.copy_(torch.from_numpy(np.log(mean) - np.log1p(-mean)))
-
-
-def _fit(
-    net: ConvVAE,
-    data: torch.Tensor,
-    config: VAEConfig,
-    generator: torch.Generator,
-    progress: Callable[[dict], None] | None,
-) -> list[dict]:
-    """Run the epochs on uint8 data (N, H, W, C); returns the per-epoch statistics."""
-    net.train()
-    optimiser = torch.optim.Adam(net.parameters(), lr=config.lr)
-    history, step = [], 0
-    for epoch in range(1, config.epochs + 1):
-        t0 = time.perf_counter()
-        sums = np.zeros(3)
-        for batch in torch.randperm(len(data), generator=generator).split(config.batch_size):
-            step += 1
-            terms = _train_step(net, optimiser, _to_input(data[batch]), config, step, generator)
-            if not math.isfinite(terms[0]):
-                raise FloatingPointError(
-                    f"VAE training diverged at epoch {epoch}, step {step} (loss {terms[0]}); try a smaller lr "
-                    f"than {config.lr}"
-                )
-            sums += np.asarray(terms) * len(batch)
-        loss, rec, kl = (sums / len(data)).tolist()
-        weight, target = kl_schedule(step, config)
-        stats = {
-            "epoch": epoch,
-            "epochs": config.epochs,
-            "step": step,
-            "loss": loss,
-            "reconstruction": rec,
-            "kl": kl,
-            "kl_weight": weight,
-            "capacity": target,
-            "seconds": time.perf_counter() - t0,
-        }
-        history.append(stats)
-        if progress is not None:
-            progress(dict(stats))
-    net.eval()
-    return history
 
 
 def _train_step(

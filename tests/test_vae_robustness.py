@@ -1,0 +1,46 @@
+"""tools/vae_robustness.py: the recipe-robustness search behind the README's tables, run end to end on a few images.
+
+It trains each (seed, threads) in a subprocess, scores the scored epochs against notebook 02's renders, appends one
+JSON line each, skips a training already complete when run again, and prints the table.
+"""
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def load_tool():
+    spec = importlib.util.spec_from_file_location("vae_robustness", ROOT / "tools" / "vae_robustness.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_a_search_scores_each_training_resumes_and_prints_its_table(tmp_path, monkeypatch, capsys):
+    from imgep.cli import main
+
+    tool = load_tool()
+    data, out = tmp_path / "d.npz", tmp_path / "scores.jsonl"
+    assert main(["dataset", "--n", "80", "--seed", "0", "--out", str(data)]) == 0
+    argv = ["--data", str(data), "--out", str(out), "--set", "epochs=2", "--set", "batch_size=32", "--set",
+            "init=pytorch-2018", "--seeds", "3", "--threads", "1", "--train", "64", "--validation", "16",
+            "--score-epochs", "1", "2", "--jobs", "1"]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", [str(ROOT / "tools" / "vae_robustness.py"), *argv])
+    tool.main(argv)
+    rows = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [(r["seed"], r["threads"], r["epoch"]) for r in rows] == [(3, 1, 1), (3, 1, 2)]
+    assert rows[-1]["complete"] and "complete" not in rows[0] and rows[-1]["train_images"] == 64
+    assert rows[-1]["recipe"] == "vae epochs=2 batch_size=32 init=pytorch-2018"
+    assert len(rows[-1]["kl_per_latent"]) == 10 and rows[-1]["kl_per_latent"] == sorted(rows[-1]["kl_per_latent"])[::-1]
+    assert rows[-1]["check"] and 0.0 <= rows[-1]["ball_redrawn"] <= 1.0  # 2 epochs on 64 images: not a goal space
+    losses = [r["validation"]["loss"] for r in rows]
+    assert np.isfinite(losses).all() and losses[0] != losses[1]
+    table = capsys.readouterr().out
+    assert f"| vae epochs=2 batch_size=32 init=pytorch-2018 | {rows[-1]['capability'].lower()} | 3 | 1 | 2 |" in table
+    tool.main(argv)  # complete already: nothing is trained again
+    assert len(out.read_text().splitlines()) == 2

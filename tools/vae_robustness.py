@@ -1,0 +1,217 @@
+"""How robust a VAE recipe is: train it on every seed x thread count asked, score each at chosen epochs.
+
+    .venv/bin/python tools/vae_robustness.py --data DATASET --out results.jsonl --preset vae \\
+        --set init=pytorch-2018 --seeds 0 1 2 3 4 --threads 1 2 --score-epochs 10 15 20 --jobs 2
+
+Each training trains on the dataset's first ``--train`` images and records, after each epoch, the held-out loss on
+the next ``--validation`` images (images only: the label-free signal a build selects by).  At each scored epoch it
+verifies the goal space as notebook 02 does, on renders with known positions (1,000 held-out renders of seed 1,
+position read-outs fitted on 5,000 of seed 2): the share of images in which each object is redrawn, each position's
+R² from all latents, the per-latent KL and ``goal_space_check``.  One JSON line per scored epoch goes to ``--out``;
+a training already complete there is not run again, so an interrupted search resumes.  Trainings run as
+subprocesses, as many at once as ``--jobs`` cores allow (a training with 2 threads takes 2).  ``--pin`` pins torch's
+kernels for the subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind.  ``--table`` prints the
+markdown table of ``--out`` and exits.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import imgep  # noqa: F401 (first: importing imgep pins torch's kernels, IMGEP_PIN_NUMERICS, before torch loads)
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--data", type=Path, help="dataset file from `imgep dataset` (training, then validation images)")
+    p.add_argument("--out", type=Path, required=True, help="JSON lines of scores (appended; resumable)")
+    p.add_argument("--preset", default="vae", choices=("vae", "betavae"))
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="a VAEConfig field (JSON value)")
+    p.add_argument("--recipe", help="the name of this recipe in the table (default: preset and --set)")
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
+    p.add_argument("--score-epochs", type=int, nargs="+", help="epochs at which to verify (default: the last)")
+    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
+    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+    p.add_argument("--jobs", type=int, default=2, help="cores to fill with trainings")
+    p.add_argument("--pin", choices=("default", "avx2", "avx512", "none"), help="IMGEP_PIN_NUMERICS for trainings")
+    p.add_argument("--table", action="store_true", help="print the table of --out and exit")
+    p.add_argument("--final", action="store_true", help="with --table: one row per training, its last scored epoch")
+    p.add_argument("--one", nargs=2, type=int, metavar=("SEED", "THREADS"), help=argparse.SUPPRESS)
+    return p.parse_args(argv)
+
+
+def recipe_config(args: argparse.Namespace):
+    """The VAEConfig of the preset with --set applied; and the recipe's name."""
+    from imgep.vae import preset
+
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        overrides[key] = json.loads(value) if value[:1] in "0123456789-[{tfn" else value
+    name = args.recipe or " ".join([args.preset, *args.set])
+    return preset(args.preset, **overrides), name
+
+
+def verification_sets() -> tuple[dict, dict]:
+    """Notebook 02's renders with known positions: 1,000 held-out (seed 1) and 5,000 to fit read-outs (seed 2)."""
+    from imgep.envs.arm2balls import Arm2Balls, uniform_dataset
+
+    held_out = uniform_dataset(Arm2Balls(), 1000, np.random.default_rng(1))
+    return held_out, uniform_dataset(Arm2Balls(), 5000, np.random.default_rng(2))
+
+
+def score(model, held_out: dict, fit: dict) -> dict:
+    """What notebook 02 verifies of a model, as one JSON-able row."""
+    from imgep.diagnostics import goal_space_check, goal_space_content, reconstruction_quality
+
+    quality = reconstruction_quality(model, held_out["images"])
+    content = goal_space_content(model, fit, held_out)
+    kl = np.sort(model.kl_per_latent(held_out["images"]))[::-1]
+    shares = {o: quality[o]["reconstructed"] / max(quality[o]["visible"], 1) for o in ("ball", "distractor")}
+    return {
+        "ball_redrawn": shares["ball"], "distractor_redrawn": shares["distractor"],
+        "ball_r2": content["r2"]["ball"], "distractor_r2": content["r2"]["distractor"],
+        "heldout_bce": quality["bce"], "kl_per_latent": [round(float(v), 3) for v in kl],
+        "separate": content["separate"], "latents": content["latents"],
+        "check": goal_space_check(quality, content, separate=False),
+        "check_separate": goal_space_check(quality, content, separate=True),
+    }  # fmt: skip
+
+
+def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
+    """Train one seed with ``threads`` threads; append a line per scored epoch to --out."""
+    import dataclasses
+
+    import torch
+
+    from imgep.formats.dataset import load_dataset
+    from imgep.vae import Training
+
+    config, name = recipe_config(args)
+    config = dataclasses.replace(config, threads=threads)
+    images = load_dataset(args.data)[0]["images"]
+    train, validation = images[: args.train], images[args.train : args.train + args.validation]
+    held_out, fit = verification_sets()
+    epochs = sorted(set(args.score_epochs or [config.epochs]))
+    config = dataclasses.replace(config, epochs=max(config.epochs, epochs[-1]))
+    training = Training(train, config, seed=seed, validation=validation if len(validation) else None)
+    while training.epoch < epochs[-1]:
+        stats = training.run_epoch()
+        if training.epoch in epochs:
+            row = {
+                "recipe": name, "seed": seed, "threads": threads, "epoch": training.epoch,
+                "pin": os.environ.get("IMGEP_PIN_NUMERICS", ""), "train_images": len(train),
+                "capability": torch.backends.cpu.get_cpu_capability(),
+                "train_loss": stats["loss"], "validation": stats.get("validation"),
+                "wall_seconds": time.perf_counter() - training.started,
+                **score(training.snapshot(), held_out, fit),
+            }  # fmt: skip
+            if training.epoch == epochs[-1]:
+                from imgep.numerics import numerics_platform
+
+                row["numerics"] = numerics_platform(torch=True)["key"]
+                row["complete"] = True
+            with open(args.out, "a") as f:
+                f.write(json.dumps(row) + "\n")
+
+
+def read_rows(path: Path) -> list[dict]:
+    if not path.exists():
+        return []
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def done_keys(rows: list[dict]) -> set:
+    return {_key(r) for r in rows if r.get("complete")}
+
+
+def run_all(args: argparse.Namespace) -> None:
+    """Every (seed, threads) not yet complete in --out, as subprocesses filling --jobs cores."""
+    _, name = recipe_config(args)
+    env = dict(os.environ)
+    if args.pin:
+        from imgep.numerics import PINS
+
+        for variable in PINS["default"]:  # what importing imgep here pinned: each training pins its own level
+            env.pop(variable, None)
+        env["IMGEP_PIN_NUMERICS"] = args.pin
+    pin = env.get("IMGEP_PIN_NUMERICS", "")
+    done = done_keys(read_rows(args.out))
+    # interleaved, first in first out: a multi-thread training every two single-thread ones, so that an
+    # interrupted search has covered both thread counts of its first seeds
+    todo = [(s, t) for t in sorted(args.threads) for s in args.seeds if (name, s, t, pin) not in done]
+    todo.sort(key=lambda job: job[0] * job[1] + 1.5 * (job[1] - 1))
+    running: list[tuple[subprocess.Popen, int]] = []
+    base = [sys.executable, __file__, *sys.argv[1:]]
+    while todo or running:
+        free = args.jobs - sum(t for _, t in running)
+        if todo and (todo[0][1] <= free or not running):
+            seed, threads = todo.pop(0)
+            print(f"start seed {seed}, {threads} thread(s)", flush=True)
+            running.append((subprocess.Popen([*base, "--one", str(seed), str(threads)], env=env), threads))
+            continue
+        time.sleep(2)
+        for proc, threads in list(running):
+            if proc.poll() is not None:
+                running.remove((proc, threads))
+                if proc.returncode:
+                    sys.exit(f"vae_robustness: a training failed (exit {proc.returncode})")
+
+
+def table(rows: list[dict], *, final: bool = False) -> str:
+    """Markdown: one row per recipe, pin, seed, threads and scored epoch; with ``final``, one per training (its last
+    scored epoch, "stopped" where the training did not end), with the distractor's share at each scored epoch
+    before it."""
+    head = "| recipe | torch kernels | seed | threads | epoch | ball % | distractor % |"
+    head += " distractor % by epoch |" if final else ""
+    lines = [head + " ball R² | distractor R² | held-out loss | per-latent KL (nats) | check | min |",
+             "|---" * (14 if final else 13) + "|"]  # fmt: skip
+    rows = sorted(rows, key=lambda r: (r["recipe"], r["pin"], r["threads"], r["seed"], r["epoch"]))
+    last = {_key(r): r for r in rows}  # each training's last scored epoch (sorted by epoch)
+    for r in rows:
+        if final and last[_key(r)] is not r:
+            continue
+        val, kernels = r.get("validation") or {}, r.get("capability", r["pin"] or "avx2").lower()
+        epoch = f"{r['epoch']}" if r.get("complete") or not final else f"{r['epoch']} (stopped)"
+        line = (f"| {r['recipe']} | {kernels} | {r['seed']} | {r['threads']} | {epoch} | "
+                f"{100 * r['ball_redrawn']:.1f} | {100 * r['distractor_redrawn']:.1f} |")  # fmt: skip
+        if final:
+            same = [q for q in rows if _key(q) == _key(r) and q["epoch"] < r["epoch"]]
+            line += " " + " / ".join(f"{100 * q['distractor_redrawn']:.0f}" for q in same) + " |"
+        lines.append(
+            f"{line} {r['ball_r2']:.2f} | {r['distractor_r2']:.2f} | {val.get('loss', float('nan')):.1f} | "
+            f"{' '.join(f'{v:.1f}' for v in r['kl_per_latent'])} | {'passes' if not r['check'] else 'fails'} | "
+            f"{r['wall_seconds'] / 60:.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def _key(row: dict) -> tuple:
+    return row["recipe"], row["seed"], row["threads"], row["pin"]
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    if args.table:
+        print(table(read_rows(args.out), final=args.final))
+        return
+    if args.data is None:
+        sys.exit("vae_robustness: --data is required to train")
+    if args.one:
+        run_one(args, *args.one)
+    else:
+        run_all(args)
+        print(table(read_rows(args.out)))
+
+
+if __name__ == "__main__":
+    main()
