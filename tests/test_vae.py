@@ -288,10 +288,11 @@ def test_selection_keeps_the_lowest_held_out_loss_and_is_that_seeds_training(ima
     assert selection["chosen_seed"] == chosen.training["seed"] == min(scores, key=scores.get)
     assert selection["select_epoch"] == 1 and selection["validation_images"] == 64
     alone = vae.train_vae(train, config, seed=chosen.training["seed"], validation=held_out)
-    assert alone.fingerprint == chosen.fingerprint and alone.training["history"] == [
-        {k: v for k, v in e.items() if k != "seconds"} | {"seconds": alone.training["history"][i]["seconds"]}
-        for i, e in enumerate(chosen.training["history"])
-    ]
+
+    def untimed(model: TrainedVAE) -> list[dict]:
+        return [{k: v for k, v in e.items() if k != "seconds"} for e in model.training["history"]]
+
+    assert alone.fingerprint == chosen.fingerprint and untimed(alone) == untimed(chosen)
     for seed in (5, 6, 7):  # each recorded score is that seed's held-out loss after the selection epoch
         one = vae.train_vae(train, VAEConfig(epochs=1, batch_size=64, threads=1), seed=seed, validation=held_out)
         assert one.training["history"][0]["validation"]["loss"] == scores[seed]
@@ -345,8 +346,9 @@ def test_encode_rejects_bad_batches(trained, images):
 
 def test_the_robot_network_has_the_authors_size_and_the_command_line_offers_it():
     from imgep.cli import ARCHITECTURES as CLI_ARCHITECTURES
-    from imgep.vae import ARCHITECTURES, Architecture, meta_network
+    from imgep.cli import INITS as CLI_INITS
+    from imgep.vae import ARCHITECTURES, INITS, Architecture, meta_network
 
-    assert CLI_ARCHITECTURES == ARCHITECTURES
+    assert CLI_ARCHITECTURES == ARCHITECTURES and CLI_INITS == INITS
     sizes = {name: sum(p.numel() for p in meta_network(Architecture(name=name)).parameters()) for name in ARCHITECTURES}
     assert sizes == {"cnn": 438_263, "darlacnn": 511_575}  # spec section 4.1: the shipped weight files' sizes

@@ -56,7 +56,10 @@ def recipe_config(args: argparse.Namespace):
     overrides = {}
     for item in args.set:
         key, _, value = item.partition("=")
-        overrides[key] = json.loads(value) if value[:1] in "0123456789-[{tfn" else value
+        try:
+            overrides[key] = json.loads(value)  # numbers, booleans, null
+        except json.JSONDecodeError:
+            overrides[key] = value  # a bare string, e.g. init=pytorch-2018
     name = args.recipe or " ".join([args.preset, *args.set])
     return preset(args.preset, **overrides), name
 
