@@ -36,9 +36,14 @@ CLAIMS := paper/claims.toml
 DATASET := $(D)/datasets/uniform.npz
 MODELS := $(D)/models/betavae.npz $(D)/models/vae.npz
 RESULTS := $(foreach c,$(CAMPAIGNS),$(D)/$(c)/results.json)
+# BEYOND: the campaign of the conditions beyond the paper (the report's "Beyond the paper"), or empty; each
+# profile sets its default (the paper profile leaves it out of its time budget: `make figures BEYOND=beyond`)
+BEYOND ?= $(BEYOND_DEFAULT)
 FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/fig5_coverage_$(c).json $(FIGURES)/fig7_sim_scatter_$(c).json) \
-  $(foreach c,$(CAMPAIGNS),$(FIGURES)/stats/welch_$(c).csv)
+  $(foreach c,$(CAMPAIGNS),$(FIGURES)/stats/welch_$(c).csv) \
+  $(foreach c,$(BEYOND),$(FIGURES)/fig5_coverage_$(c).json $(FIGURES)/stats/welch_$(c).csv \
+    $(FIGURES)/fig9_beyond_$(c).json)
 # run a recipe's command timed into the build's log ($(D)/build-times.jsonl), for the critical path
 TIMED = $(PY) -m imgep.buildtimes record $(D)/build-times.jsonl $@ $^ $| --
 # run a notebook headlessly: $(call notebook,NOTEBOOK,EXECUTED-COPY-NAME,EXTRA-PARAMS)
@@ -116,6 +121,8 @@ $(FIGURES)/fig7_sim_scatter_%.json: notebooks/04_figure7_sim_scatter.ipynb $(D)/
 	$(call notebook,$<,04_figure7_sim_scatter-$*,--param campaign=$*)
 $(FIGURES)/stats/welch_%.csv: notebooks/05_statistics.ipynb $(D)/%/results.json $(CLAIMS)
 	$(call notebook,$<,05_statistics-$*,--param campaign=$* --param claims=$(CLAIMS))
+$(FIGURES)/fig9_beyond_%.json: notebooks/09_beyond_the_paper.ipynb $(D)/%/results.json
+	$(call notebook,$<,09_beyond_the_paper-$*,--param campaign=$*)
 
 # the robot figures read whatever logs ROBOT_LOGS holds (the archive, or real hardware's): never regenerated here
 ROBOT_LOGS ?= robot_logs
@@ -133,6 +140,7 @@ $(FIGURES)/fig8_robot_goal_space.json: notebooks/08_robot_goal_space.ipynb $(ROB
 
 $(REPORT): $(CLAIMS) $(MODELS) $(FIGS) $(ROBOT_FIGS)
 	$(TIMED) $(IMGEP) report --claims $(CLAIMS) $(foreach c,$(CAMPAIGNS),--campaign $(D)/$(c)/results.json \
+	  $(FIGURES)/stats/welch_$(c).csv) $(foreach c,$(BEYOND),--beyond $(D)/$(c)/results.json \
 	  $(FIGURES)/stats/welch_$(c).csv) --figures $(FIGURES) --out $@
 
 # --- the archived simulated robot logs: 4 algorithms x ROBOT_SEEDS trials x ROBOT_EPISODES episodes ---------------
@@ -143,8 +151,11 @@ ROBOT_DATASET_N ?= 10000
 # 3,130 steps of 32: the robot VAE redraws the ball after about 1,500 (the robot's images are simpler than Arm-2-Balls').
 # It keeps the recipe the archive was made with (today's initialisation, no KL warm-up: imgep.algorithms.ONLINE_RECIPE)
 ROBOT_VAE_EPOCHS ?= 10
-# the longest runs first (Online trains its own VAE), the shortest last, so that the two job slots end together
-ROBOT_ALGOS := rge-online rge-vae rge-efr rpe
+# the longest runs first (Online and Continual train their own VAE), the shortest last, so that the two job slots end
+# together. Beyond the paper, RGE-Continual (retrained every ROBOT_RETRAIN_EVERY episodes) is archived compactly
+# (no full trial: the archive stays within 50 MB); the rarity-biased conditions run by hand (`imgep capture`).
+ROBOT_ALGOS := rge-continual rge-online rge-vae rge-efr rpe
+ROBOT_RETRAIN_EVERY ?= 1000
 ROBOT_RUNS := $(foreach a,$(ROBOT_ALGOS),$(foreach s,$(ROBOT_SEEDS),$(R)/runs/$(a)-s$(s)/done))
 ROBOT_TIMED = $(PY) -m imgep.buildtimes record $(R)/build-times.jsonl $@ $^ $| --
 # a run interrupted part-way resumes from its log
@@ -168,6 +179,9 @@ $(R)/archived.done: $(R)/models/robot-vae.npz $(ROBOT_RUNS:done=archived)
 $(R)/runs/%/archived: $(R)/runs/%/done
 	$(ROBOT_TIMED) $(IMGEP) robot-archive $(@D) --out $(ROBOT_LOGS)
 	touch $@
+$(R)/runs/rge-continual-s%/archived: $(R)/runs/rge-continual-s%/done
+	$(ROBOT_TIMED) $(IMGEP) robot-archive $(@D) --out $(ROBOT_LOGS) --full-trials 0
+	touch $@
 $(R)/datasets/arena.npz: | $(STAMP)
 	$(ROBOT_TIMED) $(IMGEP) dataset --env ergojr-sim --n $(ROBOT_DATASET_N) --seed 0 --out $@ --overwrite
 $(R)/models/robot-vae.npz: $(R)/datasets/arena.npz
@@ -179,6 +193,8 @@ $(R)/runs/rge-efr-s%/done: | $(STAMP)
 	$(call capture,rge-efr)
 $(R)/runs/rge-online-s%/done: | $(STAMP)
 	$(call capture,rge-online)
+$(R)/runs/rge-continual-s%/done: | $(STAMP)
+	$(call capture,rge-continual,--retrain-every $(ROBOT_RETRAIN_EVERY))
 $(R)/runs/rge-vae-s%/done: $(R)/models/robot-vae.npz
 	$(call capture,rge-vae,--vae $<)
 

@@ -37,20 +37,21 @@ class Blind(Arm2Balls):
 # ---------------------------------------------------------------------------------------------------------
 def test_every_goal_space_an_algorithm_names_is_a_registered_family():
     families = {a.goal_space for a in ALGORITHMS.values()}
-    assert families == {None, *GOAL_SPACES} == {None, "efr", "vae", "online"}
+    assert families == {None, *GOAL_SPACES} == {None, "efr", "vae", "online", "continual"}
 
 
 def test_a_new_family_is_one_entry_and_build_goal_space_hands_it_every_setting(monkeypatch):
     calls = []
 
-    def toy(algo, env, *, model, train_config, sampler, bound):
-        calls.append((algo.name, env.name, model, train_config, sampler, bound))
+    def toy(algo, env, pieces):
+        calls.append((algo.name, env.name, pieces))
         return EngineeredGoalSpace(env, modular=algo.modular)
 
     monkeypatch.setitem(GOAL_SPACES, "toy", toy)
     monkeypatch.setitem(ALGORITHMS, "rge-toy", Algorithm("rge-toy", "RGE-Toy", "a toy family", "toy", modular=True))
-    space = build_goal_space("rge-toy", Arm2Balls(), model="m", train_config="c", sampler="kde", bound=1.5)
-    assert calls == [("rge-toy", "arm2balls", "m", "c", "kde", 1.5)]
+    space = build_goal_space("rge-toy", Arm2Balls(), model="m", train_config="c", sampler="kde", bound=1.5,
+                             rare="r", continual="k", stored={1: "s"})  # fmt: skip
+    assert calls == [("rge-toy", "arm2balls", algorithms.Pieces("m", "c", "kde", 1.5, "r", "k", {1: "s"}))]
     assert isinstance(space, EngineeredGoalSpace) and space.name == "efr-modular"
     assert build_goal_space("rpe", Arm2Balls()) is None and len(calls) == 1  # RPE has no goal space
 
@@ -67,6 +68,25 @@ def test_each_family_builds_its_goal_space():
     assert online.train_config == preset("vae", epochs=algorithms.ONLINE_EPOCHS, init="pytorch", anneal_steps=1)
     given = preset("vae", epochs=1)
     assert build_goal_space("rge-online", env, train_config=given).train_config is given
+
+
+def test_the_beyond_families_get_their_settings_and_the_rare_algorithms_their_sampler():
+    from imgep.continual import ContinualConfig, ContinualGoalSpace
+    from imgep.sampling import RareConfig
+
+    env = Arm2Balls()
+    continual = build_goal_space("rge-continual", env, continual=ContinualConfig(retrain_every=7))
+    assert isinstance(continual, ContinualGoalSpace) and continual.continual.retrain_every == 7
+    assert continual.train_config == build_goal_space("rge-online", env).train_config  # RGE-Online's training
+    rare = build_goal_space("rge-efr-rare", env, rare=RareConfig(rare_exponent=-0.5))
+    assert (rare.sampler_kind, rare.rare.rare_exponent) == ("rare", -0.5)
+    assert build_goal_space("rge-vae-rare", env, model=model_of("vae")).sampler_kind == "rare"
+    assert algorithms.goal_sampler_of("rge-vae", None) == "normal"
+    assert algorithms.goal_sampler_of("rge-vae", "rare") == "rare"
+    with pytest.raises(SettingError, match="rge-online-rare samples rare goals"):
+        algorithms.goal_sampler_of("rge-online-rare", "kde")
+    with pytest.raises(SettingError, match="engineered goal space samples normal"):
+        build_goal_space("rge-efr", env, sampler="kde")
 
 
 def test_the_recorded_kind_decides_not_beta():
@@ -97,7 +117,7 @@ def test_a_missing_model_or_observations_name_their_setting():
 
 
 def test_the_goal_space_registry_is_read_when_building(monkeypatch):
-    monkeypatch.setitem(algorithms.GOAL_SPACES, "efr", lambda algo, env, **settings: ("built", algo.name))
+    monkeypatch.setitem(algorithms.GOAL_SPACES, "efr", lambda algo, env, pieces: ("built", algo.name))
     assert build_goal_space("mge-efr", Arm2Balls()) == ("built", "mge-efr")
 
 
@@ -150,5 +170,5 @@ def test_check_model_flag_accepts_what_fits(tmp_path):
 
 def test_the_algorithms_that_need_a_model_are_those_that_declare_one():
     needing = {a.name for a in ALGORITHMS.values() if a.model is not None}
-    assert needing == {"rge-vae", "rge-betavae", "mge-betavae"}
+    assert needing == {"rge-vae", "rge-betavae", "mge-betavae", "rge-vae-rare"}
     assert all(ALGORITHMS[name].goal_space == "vae" for name in needing)

@@ -82,7 +82,8 @@ def test_an_algorithm_may_have_its_own_seeds(tmp_path):
         (BASE + "[settings]\nobject_size = 0.0\n", "settings for rpe: object_size 0.0: must be > 0"),
         ('env = "mujoco"\n' + BASE, "env 'mujoco' is unknown; known: arm2balls"),
         (BASE + "[algorithm.mge-efr]\nbootstrap = 3\n", "[algorithm.mge-efr]: not one of this campaign's"),
-        (BASE + "[algorithm.rge-efr]\nonline_epochs = 3\n", "online_epochs applies to rge-online only"),
+        (BASE + "[algorithm.rge-efr]\nonline_epochs = 3\n", "online_epochs applies to rge-online and rge-continual"),
+        (BASE + "[algorithm.rge-efr]\nretrain_every = 3\n", "retrain_every applies to rge-continual only"),
         (
             BASE + "[algorithm.rge-online]\nbootstrap = 900\n",
             "settings for rge-online: bootstrap 900: must lie in [0, episodes = 500]",
@@ -110,7 +111,9 @@ def test_shipped_campaign_specs_parse():
     assert {p.parent.name for p in specs} >= {"paper", "quick", "tiny"}
     for path in specs:
         spec = load_spec(path)
-        assert {"rpe", "rge-efr", "rge-vae", "mge-efr"} <= set(spec.algorithms)
+        paper = {"rpe", "rge-efr", "rge-vae", "mge-efr"}
+        beyond = {"rge-vae", "rge-online", "rge-continual", "rge-efr-rare", "rge-vae-rare", "rge-continual-rare"}
+        assert (beyond if path.stem == "beyond" else paper) <= set(spec.algorithms)
     paper = load_spec(Path(__file__).parents[1] / "campaigns/paper/sim.toml")
     assert paper.seeds == tuple(range(20)) and paper.episodes == 10_000 and paper.settings["controller"] == "dmp"
     assert paper.seeds_of("rge-online") == tuple(range(3))  # the simulated Online extra, sized

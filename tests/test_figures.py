@@ -39,8 +39,10 @@ def test_style_covers_the_paper_algorithms_and_falls_back_to_grey():
         "rge-online": "RGE-Online",
         "rge-betavae": "RGE-βVAE",
         "mge-betavae": "MGE-βVAE",
+        "rge-continual": "RGE-Continual",
     }
-    assert set(COLORS) == set(ALGORITHMS)
+    assert set(COLORS) == {a for a in ALGORITHMS if not a.endswith("-rare")}
+    assert style("rge-vae-rare") == {"label": "RGE-VAE-rare", "color": COLORS["rge-vae"], "linestyle": ":"}
     colors = list(COLORS.values())
     assert len(set(colors)) == len(colors) and UNKNOWN_COLOR not in colors
     assert style("new-algo") == {"label": "new-algo", "color": UNKNOWN_COLOR, "linestyle": "-"}

@@ -1,6 +1,7 @@
 """`make figures` on the tiny profile: the whole DAG from an empty data folder to the report, as CI runs it.
 
-Slow-ish (about a minute on 2 cores): it trains two small VAEs, runs a 21-run campaign and executes every notebook.
+Slow-ish (a few minutes on 2 cores): it trains two small VAEs, runs a 21-run campaign and the 24-run campaign beyond
+the paper, and executes every notebook.
 """
 
 import json
@@ -48,6 +49,20 @@ def test_every_figure_table_and_the_report_are_built(build):
     report = (build / "paper" / "REPRODUCTION-tiny.md").read_text()
     assert "## Claims" in report and "fig5_coverage_sim.png" in report
     assert "**undecided**" in report  # the tiny build's models are too small to decide their claims
+
+
+def test_the_conditions_beyond_the_paper_are_built_and_reported(build):
+    figures = build / "figures"
+    for stem in ("fig5_coverage_beyond", "fig9_beyond_beyond"):
+        assert (figures / f"{stem}.png").stat().st_size > 0, stem
+    rows = read_table(figures / "stats" / "welch_beyond.csv")
+    assert ("rge-continual", "rge-online") in {(r["a"], r["b"]) for r in rows}
+    report = (build / "paper" / "REPRODUCTION-tiny.md").read_text()
+    section = report[report.index("## Beyond the paper") :]
+    assert "rge-continual-rare" in section and "Goal-space check of RGE-Continual's model" in section
+    assert "RGE-Continual and RGE-Online: no significant difference" in section or "than RGE-Online" in section
+    sidecar = json.loads((figures / "fig9_beyond_beyond.json").read_text())
+    assert sidecar["data"]["episodes"] == [200, 350, 500]  # bootstrap, then every 150 episodes
 
 
 def test_sidecars_and_tables_match_the_data(build):

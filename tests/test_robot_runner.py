@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from imgep.algorithms import robot_explore_config, robot_train_config
+from imgep.continual import ContinualConfig
 from imgep.envs import make_env
 from imgep.errors import ImgepError
 from imgep.formats.robotlog import read_run
@@ -19,11 +20,15 @@ from imgep.robot_runner import StopFlag, capture
 TIMES = ("t_start", "t_end", "t_start_ns", "t_end_ns")
 
 
+CONTINUAL = ContinualConfig(retrain_every=20, retrain_epochs=1, retrain_images=40)
+
+
 def run(out, algo="rge-efr", episodes=120, seed=0, *, resume=False, stop=None, progress=None, model=None, **settings):
     env = make_env("ergojr-sim")
     explore = robot_explore_config(algo, episodes, **settings)
+    continual = CONTINUAL if "continual" in algo else None
     return capture(env, algo=algo, explore=explore, seed=seed, out=out, resume=resume, stop=stop, progress=progress,
-                   model=model, model_path=None if model is None else "model.npz",
+                   model=model, model_path=None if model is None else "model.npz", continual=continual,
                    train_config=robot_train_config(epochs=2, batch_size=16))  # fmt: skip
 
 
@@ -88,7 +93,9 @@ def test_the_ball_is_not_reset_between_episodes(tmp_path):
 
 @pytest.mark.parametrize(("algo", "cut", "settings"), [("rge-efr", 70, {"bootstrap": 40}),
                                                         ("rpe", 25, {}),
-                                                        ("rge-online", 50, {"bootstrap": 32})])  # fmt: skip
+                                                        ("rge-online", 50, {"bootstrap": 32}),
+                                                        ("rge-efr-rare", 55, {"bootstrap": 40}),
+                                                        ("rge-continual", 61, {"bootstrap": 32})])  # fmt: skip
 def test_a_stopped_run_resumes_to_the_uninterrupted_one(tmp_path, algo, cut, settings):
     run(tmp_path / "whole", algo, 90, seed=3, **settings)
     stop, progress = stop_after(cut)
@@ -98,6 +105,29 @@ def test_a_stopped_run_resumes_to_the_uninterrupted_one(tmp_path, algo, cut, set
     rest = run(tmp_path / "part", algo, 90, seed=3, resume=True, **settings)
     assert rest["complete"] and rest["ran"] == 90 - cut
     assert_same_log(tmp_path / "whole", tmp_path / "part")
+
+
+def test_a_continual_run_keeps_and_logs_each_retraining_and_a_resume_reuses_them(tmp_path):
+    from imgep.formats.model import load_vae
+
+    stop, progress = stop_after(75)
+    run(tmp_path / "part", "rge-continual", 90, seed=3, stop=stop, progress=progress, bootstrap=32)
+    log = read_run(tmp_path / "part")
+    retrained = [e for e in log.events() if e["kind"] == "goal_space_retrained"]
+    assert [e["episode"] for e in retrained] == [52, 72] and not any(e["reused"] for e in retrained)
+    assert log.manifest["continual"] == {"retrain_every": 20, "retrain_epochs": 1, "retrain_images": 40}
+    kept = sorted(p.name for p in (tmp_path / "part" / "goal-spaces").iterdir())
+    assert kept == ["episode-000052.npz", "episode-000072.npz"]
+    assert load_vae(tmp_path / "part" / "goal-spaces" / kept[1]).fingerprint == retrained[1]["fingerprint"]
+    # the resume loads the kept models: one that is not the retraining it stands for is refused, naming the log
+    import shutil
+
+    shutil.copy(tmp_path / "part" / "goal-spaces" / kept[0], tmp_path / "wrong.npz")
+    shutil.copy(tmp_path / "part" / "goal-spaces" / kept[1], tmp_path / "part" / "goal-spaces" / kept[0])
+    with pytest.raises(ImgepError, match=r"episodes.jsonl: the stored model of the retraining at episode 52"):
+        run(tmp_path / "part", "rge-continual", 90, seed=3, resume=True, bootstrap=32)
+    shutil.copy(tmp_path / "wrong.npz", tmp_path / "part" / "goal-spaces" / kept[0])
+    assert run(tmp_path / "part", "rge-continual", 90, seed=3, resume=True, bootstrap=32)["complete"]
 
 
 def test_resume_refuses_a_log_of_another_command(tmp_path):
@@ -174,7 +204,9 @@ def test_ctrl_c_stops_after_the_current_episode(tmp_path):
     [
         (["--algo", "rge-vae"], "--algo rge-vae: needs a trained model, --vae FILE"),
         (["--algo", "rpe", "--vae", "x.npz"], "--vae x.npz: --algo rpe does not use a trained model"),
-        (["--algo", "rge-efr", "--online-epochs", "3"], "--online-epochs: only rge-online trains a VAE"),
+        (["--algo", "rge-efr", "--online-epochs", "3"], "--online-epochs: only rge-online and rge-continual train"),
+        (["--algo", "rge-efr", "--retrain-every", "3"], "--retrain-every: applies to rge-continual only"),
+        (["--algo", "rge-efr-rare", "--goal-sampler", "normal"], "rge-efr-rare samples rare goals"),
         (["--algo", "rpe", "--resume"], "--resume: {out} holds no robot log"),
         (["--algo", "rpe", "--episodes", "0"], "argument --episodes: must be a positive integer"),
         (["--algo", "mge-efr"], "argument --algo: invalid choice: 'mge-efr'"),

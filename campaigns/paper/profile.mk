@@ -7,3 +7,6 @@ VAE_EPOCHS := 20
 VAE_CANDIDATES := 2
 BETAVAE_EPOCHS := 40
 CAMPAIGNS := sim sim-rbf
+# the conditions beyond the paper (campaigns/paper/beyond.toml) do not fit the paper build's budget:
+# `make figures BEYOND=beyond` adds them (20 seeds x 8 conditions x 10,000 episodes; the README gives its cost)
+BEYOND_DEFAULT := 

@@ -7,3 +7,5 @@ VAE_EPOCHS := 16
 VAE_CANDIDATES := 1
 BETAVAE_EPOCHS := 16
 CAMPAIGNS := sim
+# the conditions beyond the paper (campaigns/quick/beyond.toml), at small scale
+BEYOND_DEFAULT := beyond

@@ -7,3 +7,5 @@ VAE_EPOCHS := 2
 VAE_CANDIDATES := 2
 BETAVAE_EPOCHS := 2
 CAMPAIGNS := sim
+# the conditions beyond the paper (campaigns/tiny/beyond.toml): exercised by the tests
+BEYOND_DEFAULT := beyond

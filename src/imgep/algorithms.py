@@ -12,9 +12,11 @@ from typing import TYPE_CHECKING, Protocol
 from imgep.errors import ImgepError, SettingError
 
 if TYPE_CHECKING:  # the facts import nothing else: figures and reports read labels without loading the engine
+    from imgep.continual import ContinualConfig
     from imgep.contract import Environment
     from imgep.explorer import ExploreConfig
     from imgep.goalspaces import GoalSpace
+    from imgep.sampling import RareConfig
     from imgep.vae import TrainedVAE, VAEConfig
 
 
@@ -27,6 +29,7 @@ class Algorithm:
     modular: bool = False
     bootstrap: int = 100  # the authors' bootstrap for this family (spec section 3.1; Online: 2000)
     model: str | None = None  # the trained model a "vae" algorithm explores with: "vae" or "betavae"
+    sampler: str | None = None  # the goal sampler it is defined by ("rare"), or None: the run's choice
 
     def explore_config(self, episodes: int, **settings) -> ExploreConfig:
         """The ExploreConfig of a run of ``episodes``: RPE's bootstrap is its whole budget, whatever is asked; the
@@ -64,8 +67,20 @@ ALGORITHMS = {
                   bootstrap=400, model="betavae"),
         Algorithm("mge-betavae", "MGE-βVAE", "Modular Goal Exploration, β-VAE latents by KL, pairs as modules",
                   "vae", modular=True, bootstrap=400, model="betavae"),
+        # beyond the paper: the two experiments its Discussion asks for
+        Algorithm("rge-continual", "RGE-Continual", "Random Goal Exploration in a VAE trained on the run's bootstrap "
+                  "and retrained on its outcomes every retrain_every episodes", "continual", bootstrap=2000),
+        Algorithm("rge-efr-rare", "RGE-EFR-rare", "RGE-EFR with goals biased toward rarely reached outcomes", "efr",
+                  sampler="rare"),
+        Algorithm("rge-vae-rare", "RGE-VAE-rare", "RGE-VAE with goals biased toward rarely reached outcomes", "vae",
+                  bootstrap=400, model="vae", sampler="rare"),
+        Algorithm("rge-online-rare", "RGE-Online-rare", "RGE-Online with goals biased toward rarely reached outcomes",
+                  "online", bootstrap=2000, sampler="rare"),
+        Algorithm("rge-continual-rare", "RGE-Continual-rare", "RGE-Continual with goals biased toward rarely reached "
+                  "outcomes", "continual", bootstrap=2000, sampler="rare"),
     )
 }  # fmt: skip
+BEYOND = ("rge-continual", "rge-efr-rare", "rge-vae-rare", "rge-online-rare", "rge-continual-rare")
 
 
 def get_algorithm(name: str) -> Algorithm:
@@ -106,77 +121,107 @@ def check_model_flag(algo_name: str, given: str | os.PathLike | None) -> None:
         raise ModelFlagError("--vae", given, "no such model file")
 
 
+def goal_sampler_of(name: str, sampler: str | None) -> str:
+    """The goal sampler a run of algorithm ``name`` uses when ``sampler`` is asked (None: not asked): the one the
+    algorithm is defined by, else the one asked, else "normal" (the space's prior). A SettingError when an algorithm
+    defined by its sampler is asked another."""
+    fixed = get_algorithm(name).sampler
+    if fixed is not None and sampler not in (None, fixed):
+        raise SettingError("goal_sampler", sampler, f"{name} samples {fixed} goals (it is defined by them)")
+    return fixed or sampler or "normal"
+
+
 def build_goal_space(
     name: str,
     env: Environment,
     *,
     model: TrainedVAE | None = None,
     train_config: VAEConfig | None = None,
-    sampler: str = "normal",
+    sampler: str | None = None,
     bound: float = 2.5,
+    rare: RareConfig | None = None,
+    continual: ContinualConfig | None = None,
+    stored: dict | None = None,
 ) -> GoalSpace | None:
     """The goal space algorithm ``name`` explores in (None for RPE), built by its family's factory in
     ``GOAL_SPACES``.
 
-    ``model`` is the trained VAE the "vae" algorithms need; ``train_config`` the VAE settings "rge-online" trains
-    with on its bootstrap (default: the online preset of ``imgep.vae``). A SettingError names the setting at fault:
-    "algo" for an environment without observations to learn from, "model" for a missing or wrong-kind model.
+    ``model`` is the trained VAE the "vae" algorithms need; ``train_config`` the VAE settings "rge-online" and
+    "rge-continual" train with on their bootstrap (default: ``online_train_config``). ``sampler`` (``goal_sampler_of``)
+    and its ``rare`` settings pick the goals; ``continual`` and ``stored`` (models a run kept, by episode) are the
+    continual family's. A SettingError names the setting at fault: "algo" for an environment without observations
+    to learn from, "model" for a missing or wrong-kind model, "goal_sampler" for a sampler the space has not.
     """
     algo = get_algorithm(name)
     if algo.goal_space is None:
         return None
     factory = GOAL_SPACES[algo.goal_space]
-    return factory(algo, env, model=model, train_config=train_config, sampler=sampler, bound=bound)
+    pieces = Pieces(model, train_config, goal_sampler_of(name, sampler), bound, rare, continual, stored)
+    return factory(algo, env, pieces)
+
+
+@dataclass(frozen=True)
+class Pieces:
+    """What a goal-space factory may build from: the settings of ``build_goal_space``."""
+
+    model: TrainedVAE | None
+    train_config: VAEConfig | None
+    sampler: str
+    bound: float
+    rare: RareConfig | None
+    continual: ContinualConfig | None
+    stored: dict | None
 
 
 # ----------------------------------------------------------------------------------------------------------
 # the goal-space families: one factory each, (algorithm, environment, settings) -> goal space
 # ----------------------------------------------------------------------------------------------------------
 class GoalSpaceFactory(Protocol):
-    def __call__(
-        self,
-        algo: Algorithm,
-        env: Environment,
-        *,
-        model: TrainedVAE | None,
-        train_config: VAEConfig | None,
-        sampler: str,
-        bound: float,
-    ) -> GoalSpace:
+    def __call__(self, algo: Algorithm, env: Environment, pieces: Pieces) -> GoalSpace:
         """The goal space ``algo`` explores ``env`` in; a SettingError naming the setting when it cannot."""
         ...
 
 
-def engineered_goal_space(algo: Algorithm, env: Environment, *, model, train_config, sampler, bound) -> GoalSpace:
+def engineered_goal_space(algo: Algorithm, env: Environment, pieces: Pieces) -> GoalSpace:
     """RGE-EFR / MGE-EFR: the environment's engineered outcome fields, flat or one module each; no model."""
     from imgep.goalspaces import EngineeredGoalSpace
 
-    return EngineeredGoalSpace(env, modular=algo.modular)
+    return EngineeredGoalSpace(env, modular=algo.modular, sampler=pieces.sampler, rare=pieces.rare)
 
 
-def pretrained_goal_space(algo: Algorithm, env: Environment, *, model, train_config, sampler, bound) -> GoalSpace:
+def pretrained_goal_space(algo: Algorithm, env: Environment, pieces: Pieces) -> GoalSpace:
     """The latents of a model trained before exploration, which must be of the kind ``algo.model`` names."""
     from imgep.goalspaces import LearnedGoalSpace
 
     _require_observations(algo, env)
-    kind = algo.model.partition("@")[0]
+    kind, model = algo.model.partition("@")[0], pieces.model
     if model is None:
         raise SettingError("model", None, f"{algo.name} explores in a trained {algo.model}'s latent space: give it one")
     if model.kind != kind:
         raise SettingError("model", model.fingerprint[:12], f"{algo.name} needs {_KIND_NAMES[kind]} (kind {kind!r}); "
                            f"this model's kind is {model.kind!r} (beta {model.config.beta})")  # fmt: skip
-    return LearnedGoalSpace(env, model, modular=algo.modular, sampler=sampler, bound=bound, name=kind)
+    return LearnedGoalSpace(env, model, modular=algo.modular, sampler=pieces.sampler, bound=pieces.bound, name=kind,
+                            rare=pieces.rare)  # fmt: skip
 
 
-def online_goal_space(algo: Algorithm, env: Environment, *, model, train_config, sampler, bound) -> GoalSpace:
+def online_goal_space(algo: Algorithm, env: Environment, pieces: Pieces) -> GoalSpace:
     """RGE-Online: a VAE trained on the run's own bootstrap with ``train_config`` (default: ``online_train_config``);
     a ``model`` given is not used."""
     from imgep.goalspaces import LearnedGoalSpace
 
     _require_observations(algo, env)
-    if train_config is None:
-        train_config = online_train_config()
-    return LearnedGoalSpace(env, None, sampler=sampler, bound=bound, train_config=train_config, name="vae-online")
+    return LearnedGoalSpace(env, None, sampler=pieces.sampler, bound=pieces.bound, rare=pieces.rare,
+                            train_config=pieces.train_config or online_train_config(), name="vae-online")  # fmt: skip
+
+
+def continual_goal_space(algo: Algorithm, env: Environment, pieces: Pieces) -> GoalSpace:
+    """RGE-Continual: RGE-Online's VAE, retrained during the run (``imgep.continual``)."""
+    from imgep.continual import ContinualGoalSpace
+
+    _require_observations(algo, env)
+    return ContinualGoalSpace(env, train_config=pieces.train_config or online_train_config(),
+                              continual=pieces.continual, sampler=pieces.sampler, bound=pieces.bound,
+                              rare=pieces.rare, stored=pieces.stored)  # fmt: skip
 
 
 # Algorithm.goal_space names one of these; a new family of goal space is one entry
@@ -184,6 +229,7 @@ GOAL_SPACES: dict[str, GoalSpaceFactory] = {
     "efr": engineered_goal_space,
     "vae": pretrained_goal_space,
     "online": online_goal_space,
+    "continual": continual_goal_space,
 }
 _KIND_NAMES = {"vae": "a plain VAE", "betavae": "a β-VAE"}
 
@@ -197,6 +243,7 @@ def _require_observations(algo: Algorithm, env: Environment) -> None:
 # nearest neighbour, 10 % random episodes, 20 % exploitation, σ = 0.4; 100 random episodes first, 2,000 for
 # RGE-Online (``--bootstrap 1000`` gives the Discussion's "first thousand examples").
 ROBOT_ALGORITHMS = ("rpe", "rge-efr", "rge-vae", "rge-online")
+ROBOT_BEYOND = ("rge-continual", "rge-efr-rare", "rge-online-rare")  # the new conditions on the simulated robot
 ROBOT_EXPLORE = {
     "schedule": "episode",
     "contextual": True,
@@ -207,7 +254,8 @@ ROBOT_EXPLORE = {
     "exploit_probability": 0.2,
     "chunk": 1,  # one episode per proposal: each is logged, with its encoding, before the next starts
 }
-ROBOT_BOOTSTRAP = {"rge-online": 2000}  # random episodes first; 100 for the others (n_motor_babbling)
+# random episodes first; 100 for the others (n_motor_babbling)
+ROBOT_BOOTSTRAP = {"rge-online": 2000, "rge-online-rare": 2000, "rge-continual": 2000, "rge-continual-rare": 2000}
 # Epochs of the robot's Online VAE on its 2,000 bootstrap images: 1,260 steps of 32 (the robot VAE pre-trained on
 # the robot dataset redraws the ball after 1,500 steps on 4,000 images); 8 such runs fit `make robot-logs`' budget.
 ROBOT_ONLINE_EPOCHS = 20

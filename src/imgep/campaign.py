@@ -37,14 +37,18 @@ from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from imgep import envs
-from imgep.algorithms import MODEL_KINDS, ONLINE_EPOCHS, get_algorithm
+from imgep.algorithms import MODEL_KINDS, ONLINE_EPOCHS, get_algorithm, goal_sampler_of
+from imgep.continual import ContinualConfig
 from imgep.errors import ImgepError
 from imgep.explorer import ExploreConfig
 from imgep.fileio import read_document
+from imgep.sampling import RareConfig
 
 TOP_KEYS = {"name", "env", "episodes", "seeds", "algorithms", "threads", "models", "settings", "sweep", "algorithm",
             "description"}  # fmt: skip
-RUN_SETTINGS = {"goal_sampler", "goal_bound", "online_epochs"}
+RARE_SETTINGS = {f.name for f in fields(RareConfig)}  # the rarity-biased sampler's (goal_sampler "rare")
+CONTINUAL_SETTINGS = {f.name for f in fields(ContinualConfig)}  # rge-continual's retrainings
+RUN_SETTINGS = {"goal_sampler", "goal_bound", "online_epochs"} | RARE_SETTINGS | CONTINUAL_SETTINGS
 EXPLORE_SETTINGS = {f.name for f in fields(ExploreConfig)} - {"episodes"}
 
 
@@ -66,7 +70,9 @@ class RunTask:
     explore: dict  # ExploreConfig fields
     goal_sampler: str = "normal"
     goal_bound: float = 2.5
-    online_epochs: int | None = None  # rge-online only
+    online_epochs: int | None = None  # rge-online and rge-continual only
+    rare: dict | None = None  # RareConfig fields, for a run whose goal sampler is "rare"
+    continual: dict | None = None  # ContinualConfig fields, rge-continual only
     model_path: str | None = None  # the "vae" algorithms only
     model_fingerprint: str | None = None
     threads: int = 1
@@ -248,11 +254,20 @@ def _configs(spec: CampaignSpec, algo: str, value: object = None) -> tuple[dict,
     names = envs.settings(spec.env)
     env = asdict(envs.environment_class(spec.env).Config(**{k: v for k, v in merged.items() if k in names}))
     explore = algorithm.explore_config(spec.episodes, **{k: v for k, v in merged.items() if k in EXPLORE_SETTINGS})
-    run = {k: v for k, v in merged.items() if k in RUN_SETTINGS}
-    if algorithm.goal_space == "online":
+    run = {k: v for k, v in merged.items() if k in RUN_SETTINGS - RARE_SETTINGS - CONTINUAL_SETTINGS}
+    run["goal_sampler"] = goal_sampler_of(algo, run.get("goal_sampler"))
+    if algorithm.goal_space in ("online", "continual"):
         run.setdefault("online_epochs", ONLINE_EPOCHS)
     elif "online_epochs" in run:
-        raise ValueError(f"online_epochs applies to rge-online only, not {algo}")
+        raise ValueError(f"online_epochs applies to rge-online and rge-continual only, not {algo}")
+    rare = {k: v for k, v in merged.items() if k in RARE_SETTINGS}
+    if run["goal_sampler"] == "rare":
+        run["rare"] = asdict(RareConfig(**rare))
+    continual = {k: v for k, v in merged.items() if k in CONTINUAL_SETTINGS}
+    if algorithm.goal_space == "continual":
+        run["continual"] = asdict(ContinualConfig(**continual))
+    elif continual and algo in spec.per_algorithm and set(continual) & set(spec.per_algorithm[algo]):
+        raise ValueError(f"{sorted(continual)[0]} applies to rge-continual only, not {algo}")
     return env, explore, run
 
 

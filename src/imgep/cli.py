@@ -19,7 +19,9 @@ from imgep.cli_args import (
     EXIT_USAGE,
     Parser,
     UsageError,
+    add_beyond_flags,
     add_setting_flags,
+    beyond_configs,
     given,
     int_arg,
     model_arg,
@@ -33,6 +35,7 @@ from imgep.cli_args import (
 )
 from imgep.errors import ImgepError, SettingError
 from imgep.explorer import ExploreConfig
+from imgep.goalspaces import SAMPLERS
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
 
 ARCHITECTURES = ("cnn", "darlacnn")  # imgep.vae's, named here so that parsing does not import torch
@@ -48,7 +51,9 @@ def build_parser() -> Parser:
     ex.add_argument("--algo", choices=list(ALGORITHMS), required=True)
     ex.add_argument("--episodes", type=positive_int, default=10_000, help="whole budget, bootstrap included")
     ex.add_argument("--vae", type=Path, help="trained model file for rge-vae, rge-betavae, mge-betavae")
-    ex.add_argument("--goal-sampler", choices=("normal", "kde"), default="normal", help="latent goals (default: prior)")
+    ex.add_argument("--goal-sampler", choices=SAMPLERS, help="goals: the space's prior (normal; the box for an "
+                    "engineered space), a KDE of the first encodings, or biased toward rarely reached outcomes (rare); "
+                    "default: the algorithm's, else normal")  # fmt: skip
     ex.add_argument("--goal-bound", type=positive_float, default=2.5, help="latent goals are clipped to ±this")
     ex.add_argument("--seed", type=int_arg, default=0)
     ex.add_argument("--out", type=Path, required=True, help="run folder to create")
@@ -56,6 +61,7 @@ def build_parser() -> Parser:
     ex.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     add_setting_flags(ex.add_argument_group("explorer settings (default: the authors' campaign values)"),
                       [ExploreConfig], skip={"episodes"})  # fmt: skip
+    add_beyond_flags(ex)
     add_setting_flags(ex.add_argument_group("environment constants (default: the environment's)"),
                       [envs.environment_class(name).Config for name in envs.names()], skip=set())  # fmt: skip
 
@@ -163,6 +169,13 @@ def build_parser() -> Parser:
     rp.add_argument("--campaign", nargs=2, type=Path, action="append", required=True, metavar=("RESULTS", "STATS"),
                     help="a campaign's results file (`imgep aggregate`) and Welch table (CSV, from the statistics "
                          "notebook); repeat for each campaign, each is decided side by side")  # fmt: skip
+    rp.add_argument(
+        "--beyond",
+        nargs=2,
+        type=Path,
+        metavar=("RESULTS", "STATS"),
+        help="the results and Welch table of the campaign beyond the paper (section 'Beyond the paper')",
+    )
     rp.add_argument("--figures", type=Path, required=True, help="the folder holding this build's figures")
     rp.add_argument("--out", type=Path, required=True, help="report file to write (.md)")
 
@@ -199,9 +212,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
     from imgep.runner import run_exploration
 
     env_config, explore_config = configs_from_args(args)
+    sampler, rare, continual = beyond_configs(args, args.algo)
     model = model_arg(args.algo, args.vae)
-    try:  # refuse a model of the wrong kind before anything is written
-        build_goal_space(args.algo, envs.make_env(args.env, env_config), model=model, sampler=args.goal_sampler)
+    try:  # refuse a model of the wrong kind, or a sampler the space has not, before anything is written
+        build_goal_space(args.algo, envs.make_env(args.env, env_config), model=model, sampler=sampler, rare=rare)
     except SettingError as exc:
         raise UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else setting_flag(exc) from None
     try:
@@ -218,8 +232,10 @@ def cmd_explore(args: argparse.Namespace) -> int:
             out=args.out,
             model=model,
             model_path=args.vae,
-            goal_sampler=args.goal_sampler,
+            goal_sampler=sampler,
             goal_bound=args.goal_bound,
+            rare=rare,
+            continual=continual,
             progress=progress,
         )
     cov = record["coverage"]
@@ -430,7 +446,8 @@ def cmd_notebook(args: argparse.Namespace) -> int:
 def cmd_report(args: argparse.Namespace) -> int:
     from imgep.report import build_report, write_report
 
-    text = build_report(args.claims, [tuple(c) for c in args.campaign], args.figures, args.out)
+    text = build_report(args.claims, [tuple(c) for c in args.campaign], args.figures, args.out,
+                        beyond=tuple(args.beyond) if args.beyond else None)  # fmt: skip
     write_report(args.out, text)
     print(f"report -> {args.out}")
     return 0

@@ -174,3 +174,34 @@ def refuse_existing(path: Path, overwrite: bool, flag: str = "--out") -> None:
         raise UsageError(f"{flag} {path}: cannot write there ({exc.strerror or exc})") from None
     if not os.access(path.parent, os.W_OK):
         raise UsageError(f"{flag} {path}: cannot write there (folder not writable)")
+
+
+def add_beyond_flags(parser) -> None:
+    """The flags of the conditions beyond the paper: the rarity-biased sampler's and RGE-Continual's settings."""
+    from imgep.continual import ContinualConfig
+    from imgep.sampling import RareConfig
+
+    add_setting_flags(parser.add_argument_group("rarity-biased goals (--goal-sampler rare)"), [RareConfig], skip=set())
+    add_setting_flags(parser.add_argument_group("goal space retrained during exploration (rge-continual)"),
+                      [ContinualConfig], skip=set())  # fmt: skip
+
+
+def beyond_configs(args: argparse.Namespace, algo: str) -> tuple[str, object, object]:
+    """(goal sampler, RareConfig or None, ContinualConfig or None) from the flags; a UsageError names a flag that
+    does not apply to ``algo`` or a bad value."""
+    from imgep.algorithms import get_algorithm, goal_sampler_of
+    from imgep.continual import ContinualConfig
+    from imgep.sampling import RareConfig
+
+    try:
+        sampler = goal_sampler_of(algo, args.goal_sampler)
+        rare_flags, continual_flags = given(args, RareConfig), given(args, ContinualConfig)
+        if rare_flags and sampler != "rare":
+            raise UsageError(f"--{next(iter(rare_flags)).replace('_', '-')}: applies to --goal-sampler rare only")
+        if continual_flags and get_algorithm(algo).goal_space != "continual":
+            raise UsageError(f"--{next(iter(continual_flags)).replace('_', '-')}: applies to rge-continual only")
+        rare = RareConfig(**rare_flags) if sampler == "rare" else None
+        continual = ContinualConfig(**continual_flags) if get_algorithm(algo).goal_space == "continual" else None
+    except SettingError as exc:
+        raise setting_flag(exc) from None
+    return sampler, rare, continual

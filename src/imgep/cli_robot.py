@@ -12,6 +12,8 @@ import numpy as np
 
 from imgep.cli_args import (
     UsageError,
+    add_beyond_flags,
+    beyond_configs,
     given,
     int_arg,
     model_arg,
@@ -28,7 +30,7 @@ ROBOTS = ("sim", "ergojr")
 
 def add_parsers(sub) -> None:
     """The robot subcommands on ``sub`` (the command line's subparsers)."""
-    from imgep.algorithms import ROBOT_ALGORITHMS, ROBOT_BOOTSTRAP, ROBOT_EXPLORE, ROBOT_ONLINE_EPOCHS
+    from imgep.algorithms import ROBOT_ALGORITHMS, ROBOT_BEYOND, ROBOT_BOOTSTRAP, ROBOT_EXPLORE, ROBOT_ONLINE_EPOCHS
     from imgep.envs.ergojr.real import ErgoJrHardwareConfig
     from imgep.hardware.ergojr import ErgoJrLimits
 
@@ -39,7 +41,15 @@ def add_parsers(sub) -> None:
         required=True,
         help="sim: the simulated ErgoJr arena (ergojr-sim); ergojr: a real arm (--port, --camera)",
     )
-    cp.add_argument("--algo", choices=ROBOT_ALGORITHMS, required=True)
+    cp.add_argument(
+        "--algo",
+        choices=ROBOT_ALGORITHMS + ROBOT_BEYOND,
+        required=True,
+        help="the paper's robot conditions, or those beyond it (rge-continual, rarity-biased goals)",
+    )
+    cp.add_argument("--goal-sampler", choices=("normal", "rare"),
+                    help="goals from the space's prior (normal), or biased toward rarely reached outcomes (rare); "
+                         "default: the algorithm's")  # fmt: skip
     cp.add_argument("--episodes", type=positive_int, default=5000, help="the run's budget (default: 5000)")
     cp.add_argument("--seed", type=int_arg, default=0)
     cp.add_argument("--out", type=Path, required=True, help="the run's log folder (robot_logs/RUN)")
@@ -54,8 +64,9 @@ def add_parsers(sub) -> None:
     cp.add_argument("--noise", type=non_negative_float,
                     help=f"σ of the perturbation (default: {ROBOT_EXPLORE['noise']})")  # fmt: skip
     cp.add_argument("--online-epochs", type=positive_int,
-                    help=f"rge-online: epochs of its VAE (default: {ROBOT_ONLINE_EPOCHS})")  # fmt: skip
+                    help=f"rge-online, rge-continual: epochs of its VAE (default: {ROBOT_ONLINE_EPOCHS})")  # fmt: skip
     cp.add_argument("--no-progress", action="store_true")
+    add_beyond_flags(cp)
     hw = cp.add_argument_group("real hardware (--robot ergojr)")
     hw.add_argument("--port", help="the motors' serial port (/dev/ttyUSB0) or a pyserial URL")
     hw.add_argument("--baud", type=positive_int, default=1_000_000, help="default: 1000000")
@@ -131,8 +142,10 @@ def cmd_capture(args: argparse.Namespace) -> int:
     from imgep.envs import make_env
     from imgep.errors import SettingError
 
-    if args.online_epochs is not None and get_algorithm(args.algo).goal_space != "online":
-        raise UsageError(f"--online-epochs: only rge-online trains a VAE during the run, not {args.algo}")
+    if args.online_epochs is not None and get_algorithm(args.algo).goal_space not in ("online", "continual"):
+        raise UsageError(f"--online-epochs: only rge-online and rge-continual train a VAE during the run, not "
+                         f"{args.algo}")  # fmt: skip
+    beyond_configs(args, args.algo)  # a flag that does not apply fails before the arm moves
     model = model_arg(args.algo, args.vae)
     settings = {k: v for k, v in (("bootstrap", args.bootstrap), ("noise", args.noise)) if v is not None}
     try:
@@ -160,9 +173,10 @@ def _run(args, env, explore, model, train, extra: dict) -> dict:
     stop = StopFlag(args.out / "STOP")
     with stop, _episode_bar(args.episodes, not args.no_progress) as progress:
         try:
+            sampler, rare, continual = beyond_configs(args, args.algo)
             return capture(env, algo=args.algo, explore=explore, seed=args.seed, out=args.out, resume=args.resume,
-                           model=model, model_path=args.vae, train_config=train, stop=stop, progress=progress,
-                           extra_manifest=extra)  # fmt: skip
+                           model=model, model_path=args.vae, train_config=train, goal_sampler=sampler, rare=rare,
+                           continual=continual, stop=stop, progress=progress, extra_manifest=extra)  # fmt: skip
         except SettingError as exc:
             raise UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else \
                 setting_flag(exc) from None  # fmt: skip

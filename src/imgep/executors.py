@@ -53,7 +53,9 @@ def expected_config(task: RunTask) -> dict:
     from imgep.runner import run_config
 
     env = environment_class(task.env_name).Config(**task.env)
-    return run_config(ExploreConfig(**task.explore), env, task.goal_sampler, task.goal_bound, _train_config(task))
+    rare, continual = _beyond(task)
+    return run_config(ExploreConfig(**task.explore), env, task.goal_sampler, task.goal_bound, _train_config(task),
+                      rare=rare, continual=continual)  # fmt: skip
 
 
 def run_state(task: RunTask) -> RunState:
@@ -102,8 +104,19 @@ def execute(task_dict: dict) -> dict:
         goal_sampler=task.goal_sampler,
         goal_bound=task.goal_bound,
         train_config=_train_config(task),
+        rare=_beyond(task)[0],
+        continual=_beyond(task)[1],
     )
     return _summary(task, record)
+
+
+def _beyond(task: RunTask):
+    """The task's RareConfig and ContinualConfig (None where they do not apply)."""
+    from imgep.continual import ContinualConfig
+    from imgep.sampling import RareConfig
+
+    rare = RareConfig(**task.rare) if task.rare is not None else None
+    return rare, ContinualConfig(**task.continual) if task.continual is not None else None
 
 
 def _train_config(task: RunTask):

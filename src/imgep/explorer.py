@@ -148,6 +148,8 @@ class Explorer:
             self.policy.grow(self.history.size)
         if self.schedule is not None:
             self.schedule.reached(codes)
+            if self.schedule.idle and not self.done and self._retrain_due():
+                self._retrain()
         elif self.done and self.goal_space is not None:
             self._begin()  # the bootstrap was the whole budget: the goal space is fitted and started all the same
 
@@ -197,8 +199,11 @@ class Explorer:
         """Rebuild the state after recorded episodes (history arrays) by passing them through ask and tell.
 
         Each recorded episode must be what this explorer proposes at that point (same seed, settings and goal
-        space); the first one that is not raises ResumeError naming it.
+        space); the first one that is not raises ResumeError naming it. A goal space retrained during the run
+        (``due``) encodes the outcomes again, in the space of each episode's time, and retrains at the same
+        episodes: recorded encodings may be of a later space.
         """
+        reencode = hasattr(self.goal_space, "due")
         n = len(arrays["params"])
         if n > self.config.episodes:
             raise ResumeError(f"{n} recorded episodes exceed the budget of {self.config.episodes}")
@@ -214,7 +219,7 @@ class Explorer:
             if not np.array_equal(p.params[:k], arrays["params"][rows]) or set(phases) != {p.phase}:
                 raise ResumeError(f"episode {i}: the recorded {phases[0]} episode is not what seed {self.seed} with "
                                   f"these settings proposes ({p.phase}); it was recorded by another run")  # fmt: skip
-            self.tell(outcomes.take(rows), codes=arrays["encoding"][rows])
+            self.tell(outcomes.take(rows), codes=None if reencode else arrays["encoding"][rows])
 
     # ------------------------------------------------------------------------------------------------------
     # the bootstrap, and the start of goal exploration
@@ -250,6 +255,27 @@ class Explorer:
             self.schedule = BlockSchedule(cfg.n_explore, cfg.n_exploit, **pieces)
         else:
             self.schedule = EpisodeSchedule(cfg.random_episodes, cfg.exploit_probability, self.context_dim, **pieces)
+
+    def _retrain_due(self) -> bool:
+        due = getattr(self.goal_space, "due", None)  # a goal space retrained during the run (imgep.continual)
+        return due is not None and due(self.history.size)
+
+    def _retrain(self) -> None:
+        """Retrain the goal space on the archive (``ContinualGoalSpace.retrain``), then encode every archived outcome
+        (and context) again in the new space and restart the goal samplers on the new encodings. The learning-progress
+        archive keeps the goals and outcomes it measured, in the space of their time."""
+        rows = slice(0, self.history.size)
+        outcome = self.history.outcome(rows, copy=False)
+        self.goal_space.retrain(outcome, model_seed=self.model_seed)
+        started = time.perf_counter()
+        self.history.encoding[rows] = self.goal_space.encode(outcome)
+        if self.context_dim:
+            contexts = Outcome({k: v[rows] for k, v in self.history.contexts.items()})
+            self.history.context_encoding[rows] = self.goal_space.encode_context(contexts)
+        self.timings["reencode"] = self.timings.get("reencode", 0.0) + time.perf_counter() - started
+        self.policy.forget()
+        self.goal_space.start(np.ascontiguousarray(self.history.encoding[rows]))
+        self.schedule.modules = self.goal_space.modules
 
     def _fit_on_bootstrap(self) -> None:
         """Learn the goal space from the bootstrap outcomes alone, then encode them (and their contexts)."""

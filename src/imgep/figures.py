@@ -34,7 +34,9 @@ COLORS = {
     "rge-online": "#cc78bc",
     "rge-betavae": "#d55e00",
     "mge-betavae": "#ca9161",
+    "rge-continual": "#3b3b3b",  # beyond the paper; its rarity-biased twins share their base's colour, dotted
 }
+RARE_SUFFIX, RARE_LINESTYLE = "-rare", ":"
 MOVED_TOL = 1e-6  # a point at least this far from the most common position counts as moved
 PNG_DPI = 150
 
@@ -45,12 +47,15 @@ VARIANT_LINESTYLE = "--"
 
 def style(algo: str) -> dict:
     """Label (``imgep.algorithms``), colour and line style of ``algo``; an unknown name is its own label, in grey.
-    ``ALGO@TAG`` (the algorithm with another model) is drawn dashed, in a colour of its own."""
+    ``ALGO@TAG`` (the algorithm with another model) is drawn dashed, in a colour of its own; a rarity-biased
+    condition (``ALGO-rare``) dotted, in its base's colour."""
     try:
         label = get_algorithm(algo).label
     except ImgepError:
         return {"label": algo, "color": UNKNOWN_COLOR, "linestyle": "-"}
     base, _, tag = algo.partition("@")
+    if not tag and base.endswith(RARE_SUFFIX):
+        return {"label": label, "color": COLORS[base.removesuffix(RARE_SUFFIX)], "linestyle": RARE_LINESTYLE}
     if not tag:
         return {"label": label, "color": COLORS[base], "linestyle": "-"}
     color = VARIANT_COLORS[zlib.crc32(tag.encode()) % len(VARIANT_COLORS)]

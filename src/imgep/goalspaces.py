@@ -19,7 +19,7 @@ import numpy as np
 
 from imgep.contract import Environment, Outcome
 from imgep.errors import ImgepError, SettingError
-from imgep.sampling import ClippedNormal, GoalSampler, KernelDensity, UniformBox
+from imgep.sampling import ClippedNormal, GoalSampler, KernelDensity, RareConfig, RareGoals, UniformBox
 
 
 @dataclass(frozen=True)
@@ -69,11 +69,18 @@ class GoalSpace(Protocol):
 class EngineeredGoalSpace:
     """The hand-designed goal space of RGE-EFR / MGE-EFR: the environment's engineered outcome fields, concatenated
     (Arm-2-Balls: s = (d_x, d_y, b_x, b_y) at the end of the episode). ``modular`` makes each of the environment's
-    goal modules a module of its own; goals are uniform in each module's box."""
+    goal modules a module of its own; goals are uniform in each module's box, or with ``sampler="rare"`` biased
+    toward the rarely reached outcomes in it (``RareGoals``, from the start of exploration)."""
 
     fitted = True
 
-    def __init__(self, env: Environment, *, modular: bool = False) -> None:
+    def __init__(
+        self, env: Environment, *, modular: bool = False, sampler: str = "normal", rare: RareConfig | None = None
+    ) -> None:
+        if sampler not in ("normal", "rare"):
+            raise SettingError("goal_sampler", sampler, "the engineered goal space samples normal (its uniform box) "
+                               "or rare goals")  # fmt: skip
+        self.sampler_kind, self.rare = sampler, rare or RareConfig()
         self.env, self.fields, self.labels, dims, names = env, [], [], [], []
         shapes = {f.name: f.shape for f in env.outcome_fields}
         for module in env.engineered:
@@ -122,7 +129,9 @@ class EngineeredGoalSpace:
         raise TypeError("the engineered goal space is not learned")
 
     def start(self, codes: np.ndarray) -> None:
-        pass
+        """Exploration begins with these encodings (n, dim): rarity-biased samplers are fitted on them."""
+        if self.sampler_kind == "rare":
+            self.modules = _rare_modules(self.modules, codes, self.rare)
 
     def describe(self) -> dict:
         return {
@@ -138,7 +147,8 @@ class LearnedGoalSpace:
 
     The outcome is rendered as the agent sees it and encoded once per episode. Goals come from the prior N(0, I)
     clipped to ±``bound`` or, with ``sampler="kde"``, from a kernel density of the encodings available when
-    exploration starts. ``modular`` sorts the latents by decreasing KL and makes consecutive pairs the modules;
+    exploration starts, or with ``sampler="rare"`` from the archive's density raised to a negative power, refitted as
+    it grows (``RareGoals``). ``modular`` sorts the latents by decreasing KL and makes consecutive pairs the modules;
     the encoding's columns are then stored in that sorted order (``latent_order``).
 
     Without a model the space is fitted on the run's own bootstrap observations (``fit``, the "Online" variant).
@@ -154,10 +164,12 @@ class LearnedGoalSpace:
         bound: float = 2.5,
         train_config=None,
         name: str = "vae",
+        rare: RareConfig | None = None,
     ) -> None:
-        if sampler not in ("normal", "kde"):
-            raise SettingError("goal_sampler", sampler, "choose normal or kde")
+        if sampler not in SAMPLERS:
+            raise SettingError("goal_sampler", sampler, f"choose {', '.join(SAMPLERS)}")
         self.env, self.modular, self.sampler_kind, self.bound = env, modular, sampler, bound
+        self.rare = rare or RareConfig()
         self.train_config, self.name = train_config, name
         self.model = None
         self.modules: tuple[Module, ...] = ()
@@ -212,11 +224,15 @@ class LearnedGoalSpace:
         return images[0]
 
     def start(self, codes: np.ndarray) -> None:
-        """Exploration begins with these encodings (n, dim): the moment a KDE goal sampler is fitted."""
+        """Exploration begins with these encodings (n, dim): the moment a KDE or rarity-biased sampler is fitted."""
         if self.sampler_kind == "kde":
             self.modules = tuple(
                 Module(m.name, m.dims, _fit_kde(codes[:, list(m.dims)], self.bound, m.name)) for m in self.modules
             )
+        elif self.sampler_kind == "rare":
+            bounded = tuple(Module(m.name, m.dims, UniformBox(len(m.dims), -self.bound, self.bound))
+                            for m in self.modules)  # fmt: skip
+            self.modules = _rare_modules(bounded, codes, self.rare)
 
     def describe(self) -> dict:
         return {
@@ -246,6 +262,20 @@ class LearnedGoalSpace:
             )
         else:
             self.modules = (Module("all latents", tuple(range(latents)), ClippedNormal(latents, self.bound)),)
+
+
+SAMPLERS = ("normal", "kde", "rare")  # a learned space's goal samplers: its prior, a KDE, rarity-biased
+
+
+def _rare_modules(modules: tuple[Module, ...], codes: np.ndarray, config: RareConfig) -> tuple[Module, ...]:
+    """Each module's sampler replaced by a ``RareGoals`` in its box (the uniform sampler's bounds), fitted on the
+    encodings (n, dim) archived so far."""
+    out = []
+    for m in modules:
+        sampler = RareGoals(len(m.dims), m.sampler.low, m.sampler.high, config)
+        sampler.fit(np.ascontiguousarray(codes[:, list(m.dims)].T))
+        out.append(Module(m.name, m.dims, sampler))
+    return tuple(out)
 
 
 def _fit_kde(codes: np.ndarray, bound: float, module: str) -> KernelDensity:

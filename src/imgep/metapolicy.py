@@ -34,6 +34,10 @@ class NearestNeighbourPolicy:
         """Rows [0, stop) of ``params`` and ``keys`` are now archived episodes."""
         self.size = stop
 
+    def forget(self) -> None:
+        """The archive's keys were rewritten (a goal space retrained): what was known of them is forgotten."""
+        self._varied.clear()
+
     def varied(self, dims: tuple[int, ...]) -> bool:
         """Whether the archive holds two different keys in ``dims`` (explauto's ``bootstrapped_s``)."""
         if dims not in self._varied:

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from imgep.diagnostics import OBJECTS
 from imgep.errors import ImgepError
 from imgep.fileio import atomic_write, read_document
 from imgep.metrics import reachable_ratio
@@ -61,14 +62,24 @@ def load_claims(path: Path) -> dict:
     """Read and check the claims file: {"report": {...}, "statistics": {"pairs": [...]}, "claim": [...]}."""
     path = Path(path)
     raw = read_document(path, tomllib.loads, ClaimsError, "no such claims file", "cannot read it")
-    unknown = set(raw) - {"report", "statistics", "claim"}
+    unknown = set(raw) - {"report", "statistics", "claim", "beyond"}
     if unknown:
         raise ClaimsError(f"{path}: unknown table {sorted(unknown)[0]!r}")
     pairs = raw.get("statistics", {}).get("pairs", [])
     robot_pairs = raw.get("statistics", {}).get("robot_pairs", [])
-    for key, value in (("pairs", pairs), ("robot_pairs", robot_pairs)):
+    beyond = raw.get("beyond", {})
+    checks = (
+        ("[statistics] pairs", pairs),
+        ("[statistics] robot_pairs", robot_pairs),
+        ("[beyond] pairs", beyond.get("pairs", [])),
+        ("[beyond] robot_pairs", beyond.get("robot_pairs", [])),
+    )
+    for key, value in checks:
         if not all(isinstance(p, list) and len(p) == 2 and all(isinstance(n, str) for n in p) for p in value):
-            raise ClaimsError(f"{path}: [statistics] {key} must be a list of [a, b] name pairs")
+            raise ClaimsError(f"{path}: {key} must be a list of [a, b] name pairs")
+    alpha = beyond.get("alpha", 0.01)
+    if not isinstance(alpha, float) or not 0 < alpha < 1:
+        raise ClaimsError(f"{path}: [beyond] alpha must be a number in (0, 1), got {alpha!r}")
     ids = set()
     for i, claim in enumerate(raw.get("claim", [])):
         where = f"{path}: claim {claim.get('id', i)!r}"
@@ -91,7 +102,10 @@ def load_claims(path: Path) -> dict:
         if test == "robot" and claim["compare"] not in ROBOT_COMPARES:
             raise ClaimsError(f"{where}: compare {claim['compare']!r}; choose one of {', '.join(ROBOT_COMPARES)}")
     return {"report": raw.get("report", {}), "pairs": [tuple(p) for p in pairs],
-            "robot_pairs": [tuple(p) for p in robot_pairs], "claims": raw.get("claim", [])}  # fmt: skip
+            "robot_pairs": [tuple(p) for p in robot_pairs], "claims": raw.get("claim", []),
+            "beyond": {"pairs": [tuple(p) for p in beyond.get("pairs", [])],
+                       "robot_pairs": [tuple(p) for p in beyond.get("robot_pairs", [])], "alpha": alpha,
+                       "notes": list(beyond.get("notes", []))}}  # fmt: skip
 
 
 def evaluate(
@@ -222,9 +236,16 @@ def _p(p: float) -> str:
     return f"{p:.1e}" if p < 1e-3 else f"{p:.3f}"
 
 
-def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures: Path, out: Path) -> str:
+def build_report(
+    claims_path: Path,
+    campaigns: list[tuple[Path, Path]],
+    figures: Path,
+    out: Path,
+    beyond: tuple[Path, Path] | None = None,
+) -> str:
     """The whole Markdown report for one build: ``campaigns`` are (results file, Welch table) pairs, one per
-    campaign; each claim is decided in each of them, side by side."""
+    campaign; each claim is decided in each of them, side by side. ``beyond`` is the (results, Welch table) of the
+    campaign of the conditions beyond the paper, when the build has it (section "Beyond the paper")."""
     from imgep.results import load_results
     from imgep.stats import format_markdown, read_table
 
@@ -278,9 +299,119 @@ def build_report(claims_path: Path, campaigns: list[tuple[Path, Path]], figures:
         "",
         *_selection_lines(goal),
         *sections,
+        *_beyond_section(claims["beyond"], beyond, claims["report"].get("min_runs", 0)),
+        *_beyond_robot(claims["beyond"], figures, claims["report"].get("robot_min_runs", 0)),
         *claims["report"].get("notes", []),
         "",
     ])  # fmt: skip
+
+
+# ----------------------------------------------------------------------------------------------------------
+# beyond the paper: the experiments its Discussion asks for, measured and stated as they come out
+# ----------------------------------------------------------------------------------------------------------
+def _beyond_section(settings: dict, campaign: tuple[Path, Path] | None, min_runs: int) -> list[str]:
+    """The conditions beyond the paper: their spreads, their Welch tables, each comparison stated as measured (no
+    direction expected, two-sided at ``alpha``), and what RGE-Continual's retrainings did and cost."""
+    from imgep.results import load_results
+    from imgep.stats import format_markdown, read_table
+
+    head = ["## Beyond the paper", "",
+            "Two experiments the paper's Discussion asks for and did not run: a goal space retrained on the run's own "
+            "outcomes during exploration (RGE-Continual) and goals biased toward rarely reached outcomes (the *-rare "
+            "conditions). Nothing was tuned to make them win; each comparison is two-sided.", ""]  # fmt: skip
+    if campaign is None:
+        return [*head, "Not built in this profile: `make figures BEYOND=beyond` adds its campaign.", ""]
+    results_path, stats_path = campaign
+    results = load_results(results_path)
+    try:
+        table = read_table(stats_path)
+    except (OSError, ValueError) as exc:
+        raise ClaimsError(f"{stats_path}: cannot read the statistics table ({exc})") from None
+    rows = [r for r in table if (r["a"], r["b"]) in settings["pairs"]]
+    controller = results["variants"][0]
+    return [*head, f"Campaign `{results['campaign']}`, {controller} controller: " + _header(results, results_path), "",
+            "Final coverage of each condition across seeds:", "", _spread_table(results), "",
+            f"Welch's t-tests on final coverage (two-sided, α = {settings['alpha']}):", "", format_markdown(rows), "",
+            *[f"- {_beyond_verdict(r, settings['alpha'], min_runs)}" for r in rows], "",
+            *_retraining_lines(results, results_path), *settings["notes"], ""]  # fmt: skip
+
+
+def _beyond_robot(settings: dict, figures: Path, min_runs: int) -> list[str]:
+    """The beyond pairs on the simulated robot, from the robot Welch table of Figure 6's frame (notebook 06), where
+    the robot logs hold both conditions of a pair."""
+    from imgep.stats import format_markdown, read_table
+
+    sidecar = figures / "fig6_robot_coverage.json"
+    if not sidecar.is_file():
+        return []
+    frame = json.loads(sidecar.read_text())["frame"]
+    table = figures / "stats" / f"welch_robot_{frame}.csv"
+    rows = [r for r in read_table(table) if (r["a"], r["b"]) in settings["robot_pairs"]] if table.is_file() else []
+    if not rows:
+        return ["On the simulated robot: no logs of the conditions beyond the paper here.", ""]
+    return [f"On the simulated robot (the logs read for Figure 6, {frame} frame; two-sided, α = {settings['alpha']}):",
+            "", format_markdown(rows), "", *[f"- {_beyond_verdict(r, settings['alpha'], min_runs)}" for r in rows],
+            ""]  # fmt: skip
+
+
+def _beyond_verdict(row: dict, alpha: float, min_runs: int) -> str:
+    a, b = (_label(row["a"]), _label(row["b"]))
+    stats = (f"Δ = {row['difference']:+.3f} [{row['ci_low']:+.3f}, {row['ci_high']:+.3f}], p = {_p(row['p'])}, "
+             f"g = {row['hedges_g']:.2f}, n = {row['n_a']}, {row['n_b']}")  # fmt: skip
+    if row["p"] < alpha:
+        word = "more" if row["difference"] > 0 else "less"
+        return f"{a} covers {word} of the ball's positions than {b} ({stats})."
+    few = min(row["n_a"], row["n_b"]) < min_runs
+    caveat = f"; with fewer than {min_runs} runs a condition this decides nothing" if few else ""
+    return f"{a} and {b}: no significant difference ({stats}){caveat}."
+
+
+def _label(name: str) -> str:
+    from imgep.algorithms import get_algorithm
+
+    return get_algorithm(name).label
+
+
+def _retraining_lines(results: dict, results_path: Path) -> list[str]:
+    """RGE-Continual's retrainings, from its run records: the goal-space check of the model at each retraining
+    (mean over runs) and where a run's time went."""
+    lines = []
+    root = Path(results_path).parent
+    for group in results["groups"].values():
+        for algo, entry in group.items():
+            records = [_run_record(root / path) for path in entry["runs"]]
+            records = [r for r in records if r is not None and r.get("goal_space_checks")]
+            if not records:
+                continue
+            lines += [f"Goal-space check of {_label(algo)}'s model after its bootstrap and each retraining "
+                      f"(held-out renders; mean over {len(records)} runs):", "",
+                      "| episode | ball redrawn | distractor redrawn | ball R² | distractor R² | runs passing |",
+                      "|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+            by_episode: dict[int, list[dict]] = {}
+            for record in records:
+                for check in record["goal_space_checks"]:
+                    by_episode.setdefault(check["episode"], []).append(check)
+            for episode, checks in sorted(by_episode.items()):
+                means = {(key, obj): _mean_of(checks, key, obj) for key in ("redrawn", "r2") for obj in OBJECTS}
+                passing = sum(not c["failures"] for c in checks)
+                lines.append(f"| {episode} | {means['redrawn', 'ball']:.1%} | {means['redrawn', 'distractor']:.1%} | "
+                             f"{means['r2', 'ball']:.2f} | {means['r2', 'distractor']:.2f} | "
+                             f"{passing} / {len(checks)} |")  # fmt: skip
+            seconds = {k: np.mean([r["timings"].get(k, 0.0) for r in records]) for k in records[0]["timings"]}
+            wall = np.mean([r["wall_seconds"] for r in records])
+            split = ", ".join(f"{k} {v:.1f} s" for k, v in sorted(seconds.items(), key=lambda kv: -kv[1]))
+            lines += ["", f"Its runs took {wall:.0f} s each on average: {split}.", ""]
+    return lines
+
+
+def _mean_of(checks: list[dict], key: str, obj: str) -> float:
+    """Mean of a check's ``key`` for object ``obj`` over checks (NaN where the environment has no such object)."""
+    return float(np.mean([c[key].get(obj, np.nan) for c in checks]))
+
+
+def _run_record(folder: Path) -> dict | None:
+    path = folder / "run.json"
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def _robot_section(claims: list[dict], settings: dict, figures: Path, claims_path: Path, out: Path) -> list[str]:

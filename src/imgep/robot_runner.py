@@ -61,8 +61,14 @@ class StopFlag:
 
 
 def manifest(env: Environment, algo: str, seed: int, explore, goal_space, model, model_path, extra: dict) -> dict:
-    """The run's provenance, written once at its start; what the robot is comes from ``env.describe()``."""
+    """The run's provenance, written once at its start; what the robot is comes from ``env.describe()``. The goal
+    sampler's settings and a continual goal space's appear only in the logs of the runs that use them."""
     facts = env.describe()
+    beyond = {}
+    if getattr(goal_space, "sampler_kind", "normal") == "rare":
+        beyond["rare_sampling"] = dataclasses.asdict(goal_space.rare)
+    if getattr(goal_space, "continual", None) is not None:
+        beyond["continual"] = dataclasses.asdict(goal_space.continual)
     return jsonable({
         "robot": facts.pop("robot", env.name),
         "source": facts.pop("source", None),
@@ -80,13 +86,14 @@ def manifest(env: Environment, algo: str, seed: int, explore, goal_space, model,
         "vae_training": dataclasses.asdict(goal_space.train_config)
         if getattr(goal_space, "train_config", None) is not None else None,
         "provenance": environment(),
+        **beyond,
         **extra,
     })  # fmt: skip
 
 
 def _check_resumable(recorded: dict, expected: dict, folder: Path) -> None:
     """The resumed log must have been started by the same command (algorithm, seed, budget, settings, model)."""
-    for key in ("robot", "algo", "seed", "episodes", "explore", "env"):
+    for key in ("robot", "algo", "seed", "episodes", "explore", "env", "rare_sampling", "continual"):
         if recorded.get(key) != expected.get(key):
             raise LogError(f"{folder / 'manifest.json'}: the log was recorded with {key} = {recorded.get(key)!r}, "
                            f"this command has {expected.get(key)!r}; resume it with the command that started "
@@ -107,13 +114,22 @@ def capture(
     model=None,
     model_path: Path | None = None,
     train_config=None,
+    goal_sampler: str | None = None,
+    rare=None,
+    continual=None,
     stop: StopFlag | None = None,
     progress: Callable[[int], None] | None = None,
     extra_manifest: dict | None = None,
 ) -> dict:
-    """Run (or resume) one robot run of ``algo`` on ``env`` into the log folder ``out``; returns a summary."""
+    """Run (or resume) one robot run of ``algo`` on ``env`` into the log folder ``out``; returns a summary.
+
+    ``goal_sampler`` and ``rare`` pick the goals, ``continual`` is RGE-Continual's schedule of retrainings: each
+    retraining's model is kept in ``out/goal-spaces`` and logged as an event, and a resume uses those models
+    instead of training them again."""
     out = Path(out)
-    goal_space = build_goal_space(algo, env, model=model, train_config=train_config or robot_train_config())
+    stored = load_snapshots(out) if resume else None
+    goal_space = build_goal_space(algo, env, model=model, train_config=train_config or robot_train_config(),
+                                  sampler=goal_sampler, rare=rare, continual=continual, stored=stored)  # fmt: skip
     explorer = Explorer(env, goal_space, explore, seed)
     env.seed(explorer.env_seed)
     expected = manifest(env, algo, seed, explore, goal_space, model, model_path, extra_manifest or {})
@@ -158,7 +174,10 @@ def _one_episode(explorer: Explorer, env: Environment, writer: RunWriter, fields
         writer.event("goal_space_trained", episode=explorer.history.size, model=space.model.describe(),
                      train_seconds=space.timings["train"])  # fmt: skip
     outcome = env.rollout(proposal.params[:1])
+    retrained = len(getattr(space, "retrainings", ()))
     explorer.tell(outcome)
+    if retrained < len(getattr(space, "retrainings", ())):  # the goal space was retrained after this episode
+        _keep_snapshot(writer, space)
     row = explorer.history.size - 1
     record, images = records.to_record(row, explorer.history, row, fields, explorer.phases)
     record.update(t_start=t_start, t_end=datetime.now(UTC).isoformat(), t_start_ns=ns_start,
@@ -166,6 +185,30 @@ def _one_episode(explorer: Explorer, env: Environment, writer: RunWriter, fields
     writer.append(record, images)
     if "sim_reseeded" in outcome.arrays and outcome.sim_reseeded[0]:
         writer.event("reseeded", episode=row, reason="the ball left the track; put back on it at a random angle")
+
+
+def _keep_snapshot(writer: RunWriter, space) -> None:
+    """Save the model of the retraining just made beside the log, then log the retraining."""
+    from imgep.formats.model import save_vae
+    from imgep.formats.run import MODELS_FOLDER, snapshot_name
+
+    record = space.retrainings[-1]
+    folder = writer.folder / MODELS_FOLDER
+    folder.mkdir(exist_ok=True)
+    if not record["reused"]:
+        save_vae(folder / snapshot_name(record["episode"]), space.models[record["episode"]])
+    writer.event("goal_space_retrained", **record)
+
+
+def load_snapshots(out: Path) -> dict[int, object]:
+    """The models a continual run kept in ``out/goal-spaces``, by the episode they were trained at."""
+    from imgep.formats.model import load_vae
+    from imgep.formats.run import MODELS_FOLDER
+
+    folder = Path(out) / MODELS_FOLDER
+    if not folder.is_dir():
+        return {}
+    return {int(p.stem.split("-")[1]): load_vae(p) for p in sorted(folder.glob("episode-*.npz"))}
 
 
 def _replay(explorer: Explorer, env: Environment, log, fields) -> None:

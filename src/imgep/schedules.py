@@ -82,6 +82,22 @@ class Schedule:
         """Take in the encodings (k, G) that the k episodes of the last proposal reached."""
         raise NotImplementedError
 
+    @property
+    def idle(self) -> bool:
+        """No goal is in progress: the archive's encodings may be rewritten before the next proposal."""
+        return True
+
+    def _goal(self, m: int, rows: tuple[int, ...]) -> np.ndarray:
+        """A goal of module ``m``; a sampler that follows the archive (``stale``/``fit``, e.g. ``RareGoals``) is
+        refitted first when due, on the archive's keys ``rows`` (the module's outcome dimensions)."""
+        sampler = self.modules[m].sampler
+        stale = getattr(sampler, "stale", None)
+        if stale is not None and stale(self.policy.size):
+            started = time.perf_counter()
+            sampler.fit(self.policy.keys[list(rows), : self.policy.size])
+            self.timings["goals"] = self.timings.get("goals", 0.0) + time.perf_counter() - started
+        return sampler.sample(self.rng)
+
     def _nearest(
         self, query: np.ndarray, dims: tuple[int, ...], start: int = 0, best: tuple[int, float] | None = None
     ) -> tuple[int, float] | None:
@@ -116,6 +132,10 @@ class BlockSchedule(Schedule):
         super().__init__(**pieces)
         self.n_explore, self.n_exploit = n_explore, n_exploit
         self._block: _Block | None = None
+
+    @property
+    def idle(self) -> bool:
+        return self._block is None
 
     def propose(self, left: int, context_code: np.ndarray | None = None) -> Proposal:
         if self._block is None:
@@ -152,7 +172,7 @@ class BlockSchedule(Schedule):
         """A new block, of at most ``left`` episodes: its module, its goal and the goal's nearest neighbour."""
         m = self.chooser.choose(self.rng)
         module = self.modules[m]
-        goal = module.sampler.sample(self.rng)
+        goal = self._goal(m, module.dims)
         explore = min(self.n_explore, left)
         exploit = min(self.n_exploit, left - explore)
         return _Block(m, module.dims, goal, self._nearest(goal, module.dims), explore, exploit)
@@ -178,7 +198,7 @@ class EpisodeSchedule(Schedule):
         m = self.chooser.choose(self.rng)
         exploit = self.rng.random() < self.exploit_probability or self.chooser.interest[m] == 0
         module = self.modules[m]
-        goal = module.sampler.sample(self.rng)
+        goal = self._goal(m, self._key_dims[m][len(self._key_dims[m]) - len(module.dims) :])
         query = goal if context_code is None else np.concatenate([context_code, goal])
         best = self._nearest(query, self._key_dims[m])
         repeats = None

@@ -547,6 +547,7 @@ def train_vae(
     progress: Callable[[dict], None] | None = None,
     kind: str | None = None,
     validation: np.ndarray | None = None,
+    initial: TrainedVAE | None = None,
 ) -> TrainedVAE:
     """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights
     on one numerics platform (``training["numerics"]`` names it: see ``imgep.numerics``, which can pin torch's).
@@ -554,12 +555,14 @@ def train_vae(
     The model records its ``kind`` ("vae" or "betavae"); by default the one ``config`` trains (``config_kind``).
     With ``validation`` (uint8 images never trained on), every epoch also records the held-out loss
     (``validation_loss``): the label-free signal that tells a model stuck on one object from one that draws both.
+    ``initial`` warm-starts the training from that model's weights (same architecture; a fresh Adam): a goal space
+    retrained during exploration goes on from where it was.
 
     ``progress`` receives one dict per epoch: epoch (1-based), epochs, loss, reconstruction (BCE per image), kl
     (per image, nats), kl_weight and capacity (the KL term's, at the epoch's last step), seconds (wall time), seed,
     and with ``validation`` the held-out ``validation`` dict.
     """
-    training = Training(images, config, seed=seed, validation=validation)
+    training = Training(images, config, seed=seed, validation=validation, initial=initial)
     while training.epoch < config.epochs:
         stats = training.run_epoch()
         if progress is not None:
@@ -632,7 +635,15 @@ class Training:
     ``finish`` ends the training and returns the model.  Running all epochs is what ``train_vae`` does.
     """
 
-    def __init__(self, images: np.ndarray, config: VAEConfig, *, seed: int, validation: np.ndarray | None = None):
+    def __init__(
+        self,
+        images: np.ndarray,
+        config: VAEConfig,
+        *,
+        seed: int,
+        validation: np.ndarray | None = None,
+        initial: TrainedVAE | None = None,
+    ) -> None:
         arch = config.network()
         images = check_image_batch(images, arch.image_size, arch.channels)
         if len(images) == 0:
@@ -641,13 +652,18 @@ class Training:
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
         if validation is not None:
             validation = check_image_batch(validation, arch.image_size, arch.channels)
+        if initial is not None and initial.architecture != arch:
+            raise ValueError(f"initial: a model of architecture {initial.architecture}, not the config's {arch}")
         self.images, self.validation, self.config, self.seed = images, validation, config, int(seed)
+        self.initial = None if initial is None else initial.fingerprint
         self.threads = config.threads or default_threads()
         self.started = time.perf_counter()
         with _training_settings(self.threads):
             self.generator = torch.Generator().manual_seed(self.seed)
             self.net = build_network(arch, self.generator, config.init)
-            if config.output_bias_init:
+            if initial is not None:  # the draws of a fresh network are made all the same: one stream either way
+                self.net.load_state_dict(initial.network.state_dict())
+            elif config.output_bias_init:
                 _init_output_bias(self.net, images)
         self.optimiser = torch.optim.Adam(self.net.parameters(), lr=config.lr)
         self.data = torch.from_numpy(images)
@@ -730,6 +746,8 @@ class Training:
         }
         if self.validation is not None:
             model.training["validation_images"] = len(self.validation)
+        if self.initial is not None:
+            model.training["warm_start"] = self.initial
         return model
 
 

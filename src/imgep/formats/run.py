@@ -19,6 +19,14 @@ from imgep.fileio import atomic_write, file_sha256, jsonable, read_json, read_np
 FORMAT_VERSION = 2
 HISTORY_FILE, RECORD_FILE = "history.npz", "run.json"
 MODEL_FILE = "vae.npz"  # the goal-space model a run trained on its own bootstrap (rge-online)
+MODELS_FOLDER = "goal-spaces"  # a continual run's model after its bootstrap and each retraining: episode-NNNNNN.npz
+
+
+def snapshot_name(episode: int) -> str:
+    """The file name of the model a continual run trained at ``episode``."""
+    return f"episode-{episode:06d}.npz"
+
+
 # every history holds these; name -> (dtype kind, trailing shape: an int, or a dimension named by the run)
 BASE_FIELDS = {
     "params": ("f", ("P",)),
