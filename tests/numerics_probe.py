@@ -2,9 +2,9 @@
 processes under the machine's own CPU features and under emulated older ones, whose fingerprints must agree.
 
 Each entry is the sha256 of arrays the package computed: the portable functions on fixed inputs, Arm-2-Balls
-rollouts under both controllers (every trajectory), engineered explorations (the nearest-neighbour search and the
-learning-progress modules included) and simulated ErgoJr episodes (kinematics, motors, physics with contacts,
-camera, tracker).
+rollouts under both controllers (every trajectory), engineered explorations (the nearest-neighbour search, the
+learning-progress modules and the rarity-biased goal sampler included) and simulated ErgoJr episodes (kinematics,
+motors, physics with contacts, camera, tracker).
 """
 
 from __future__ import annotations
@@ -82,7 +82,7 @@ def main() -> None:
     prints = {"portable": portable_functions()}
     for controller in ("dmp", "rbf"):
         prints[f"arm2balls/{controller}"] = arm2balls(controller)
-        for algo in ("rge-efr", "mge-efr"):
+        for algo in ("rge-efr", "mge-efr", "rge-efr-rare"):
             prints[f"{algo}/{controller}"] = exploration(algo, controller)
     prints["ergojr-sim"] = ergojr()
     prints["arena-contacts"] = arena_contacts()

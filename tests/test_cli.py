@@ -71,6 +71,12 @@ def test_same_seed_same_history_through_the_cli(tmp_path):
         (["--algo", "rpe", "--random-start", "sometimes"], "argument --random-start: expected yes or no"),
         (["--algo", "rpe", "--env", "mujoco"], "argument --env: invalid choice: 'mujoco'"),
         (["--algo", "rpe", "--frobnicate"], "unrecognized arguments: --frobnicate"),
+        (["--algo", "rge-efr", "--goal-sampler", "kde"], "--goal-sampler 'kde': the engineered goal space samples"),
+        (["--algo", "rge-efr-rare", "--goal-sampler", "normal"], "rge-efr-rare samples rare goals"),
+        (["--algo", "rge-efr", "--rare-exponent", "-2"], "--rare-exponent: applies to --goal-sampler rare only"),
+        (["--algo", "rge-efr-rare", "--rare-exponent", "1"], "--rare-exponent 1.0: must be <= 0"),
+        (["--algo", "rge-online", "--retrain-every", "5"], "--retrain-every: applies to rge-continual only"),
+        (["--algo", "rge-continual", "--retrain-epochs", "0"], "--retrain-epochs 0: must be a positive integer"),
     ],
 )
 def test_bad_flags_fail_with_one_line_and_write_nothing(tmp_path, args, message):
@@ -83,6 +89,23 @@ def test_bad_flags_fail_with_one_line_and_write_nothing(tmp_path, args, message)
     prefix = "error: imgep: " if "unrecognized" in message else "error: imgep explore: "
     assert lines[0].startswith(prefix), done.stderr
     assert not out.exists()
+
+
+def test_rarity_biased_goals_through_the_cli_are_recorded(tmp_path):
+    done = imgep("explore", "--algo", "rge-efr", "--goal-sampler", "rare", "--rare-exponent", "-0.5", "--episodes",
+                 "400", "--out", tmp_path / "a")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    record = json.loads((tmp_path / "a" / "run.json").read_text())
+    assert record["config"]["goal_sampler"] == "rare"
+    assert record["config"]["rare_sampling"] == {"rare_exponent": -0.5, "rare_bandwidth": 1.0, "rare_refit": 500,
+                                                 "rare_points": 2000}  # fmt: skip
+    (sampler,) = [m["sampler"] for m in record["goal_space"]["modules"]]
+    assert sampler["kind"] == "rare" and sampler["fits"] == 1 and sampler["fitted_on"] == 100
+    same = imgep("explore", "--algo", "rge-efr-rare", "--rare-exponent", "-0.5", "--episodes", "400", "--out",
+                 tmp_path / "b")  # fmt: skip
+    assert same.returncode == 0, same.stderr
+    a, b = (np.load(tmp_path / x / "history.npz") for x in "ab")
+    assert all(np.array_equal(a[k], b[k]) for k in a.files)  # the named algorithm is the base one with the sampler
 
 
 def test_an_unknown_controller_is_a_setting_error_naming_the_flag(tmp_path):

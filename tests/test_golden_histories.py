@@ -25,8 +25,8 @@ from imgep.cli import main
 from imgep.formats.model import load_vae
 
 TABLE = Path(__file__).with_name("golden_histories.json")
-ENGINEERED = ("rpe", "rge-efr", "mge-efr")
-LEARNED = ("rge-vae", "rge-online", "rge-betavae", "mge-betavae")
+ENGINEERED = ("rpe", "rge-efr", "mge-efr", "rge-efr-rare")
+LEARNED = ("rge-vae", "rge-online", "rge-betavae", "mge-betavae", "rge-vae-rare", "rge-continual")
 # by-meaning tolerances, for another numerics platform. Measured on the recording machine between its avx2 pin and
 # the portable default pin (IMGEP_PIN_NUMERICS=default: every learned byte differs): the largest change in a run's
 # final coverage was 0.021, in a model's final KL 0.2 % and in its reconstruction 0.02 %
@@ -37,7 +37,8 @@ name = "golden"
 env = "arm2balls"
 episodes = 2000
 seeds = 3
-algorithms = ["rpe", "rge-efr", "mge-efr", "rge-vae", "rge-online", "rge-betavae", "mge-betavae"]
+algorithms = ["rpe", "rge-efr", "mge-efr", "rge-vae", "rge-online", "rge-betavae", "mge-betavae", "rge-efr-rare",
+              "rge-vae-rare", "rge-continual"]
 threads = 1
 
 [sweep]
@@ -50,6 +51,13 @@ betavae = "betavae.npz"
 [algorithm.rge-online]
 bootstrap = 400
 online_epochs = 2
+
+[algorithm.rge-continual]
+bootstrap = 400
+online_epochs = 2
+retrain_every = 500
+retrain_epochs = 1
+retrain_images = 400
 """
 
 

@@ -7,5 +7,6 @@ VAE_EPOCHS := 16
 VAE_CANDIDATES := 1
 BETAVAE_EPOCHS := 16
 CAMPAIGNS := sim
-# the conditions beyond the paper (campaigns/quick/beyond.toml), at small scale
-BEYOND_DEFAULT := beyond
+# the conditions beyond the paper (campaigns/quick/beyond.toml) are left out of the quick build's few minutes:
+# `make figures PROFILE=quick BEYOND=beyond` adds them (40 runs, about 15 minutes more on 2 cores)
+BEYOND_DEFAULT :=
