@@ -105,7 +105,8 @@ def test_rarity_biased_goals_through_the_cli_are_recorded(tmp_path):
                  tmp_path / "b")  # fmt: skip
     assert same.returncode == 0, same.stderr
     a, b = (np.load(tmp_path / x / "history.npz") for x in "ab")
-    assert all(np.array_equal(a[k], b[k]) for k in a.files)  # the named algorithm is the base one with the sampler
+    # the named algorithm is the base one with the sampler (goals are NaN in the bootstrap)
+    assert all(np.array_equal(a[k], b[k], equal_nan=a[k].dtype.kind == "f") for k in a.files)
 
 
 def test_an_unknown_controller_is_a_setting_error_naming_the_flag(tmp_path):

@@ -144,7 +144,8 @@ def test_the_learned_comparison_falls_back_to_meaning_and_can_fail(golden):
     mode, failures = compare_learned(other, golden)
     assert mode == "meaning" and len(failures) == 1 and failures[0].startswith(f"{learned}: coverage")
     other["numerics"] = golden["numerics"]
-    assert compare_learned(other, golden)[0] == "bytes" and len(compare_learned(other, golden)[1]) == 24
+    mode, failures = compare_learned(other, golden)
+    assert mode == "bytes" and len(failures) == len(keys_of(golden, LEARNED))
 
 
 if __name__ == "__main__":
