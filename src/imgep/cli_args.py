@@ -193,15 +193,16 @@ def beyond_configs(args: argparse.Namespace, algo: str) -> tuple[str, object, ob
     from imgep.continual import ContinualConfig
     from imgep.sampling import RareConfig
 
+    is_continual = get_algorithm(algo).goal_space == "continual"
     try:
         sampler = goal_sampler_of(algo, args.goal_sampler)
         rare_flags, continual_flags = given(args, RareConfig), given(args, ContinualConfig)
         if rare_flags and sampler != "rare":
             raise UsageError(f"--{next(iter(rare_flags)).replace('_', '-')}: applies to --goal-sampler rare only")
-        if continual_flags and get_algorithm(algo).goal_space != "continual":
+        if continual_flags and not is_continual:
             raise UsageError(f"--{next(iter(continual_flags)).replace('_', '-')}: applies to rge-continual only")
         rare = RareConfig(**rare_flags) if sampler == "rare" else None
-        continual = ContinualConfig(**continual_flags) if get_algorithm(algo).goal_space == "continual" else None
+        continual = ContinualConfig(**continual_flags) if is_continual else None
     except SettingError as exc:
         raise setting_flag(exc) from None
     return sampler, rare, continual

@@ -90,6 +90,7 @@ def execute(task_dict: dict) -> dict:
     task = RunTask(**task_dict)
     torch.set_num_threads(task.threads)
     out = Path(task.out)
+    rare, continual = _beyond(task)
     for stale in out.glob(".*.part"):  # temporaries of a run killed mid-write
         stale.unlink()
     prepare_output(out, overwrite=True)
@@ -104,8 +105,8 @@ def execute(task_dict: dict) -> dict:
         goal_sampler=task.goal_sampler,
         goal_bound=task.goal_bound,
         train_config=_train_config(task),
-        rare=_beyond(task)[0],
-        continual=_beyond(task)[1],
+        rare=rare,
+        continual=continual,
     )
     return _summary(task, record)
 
