@@ -189,6 +189,47 @@ def test_a_killed_run_leaves_nothing_that_looks_complete(tmp_path):
     assert not (out / "run.json").exists() and not (out / "history.npz").exists()
 
 
+def test_an_interrupted_run_resumes_to_the_history_of_an_uninterrupted_one(tmp_path):
+    args = ["explore", "--algo", "rge-efr", "--episodes", 20000, "--seed", 3, "--no-progress"]
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (out / "checkpoint.json").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "--resume continues from its last checkpoint" in stderr
+    assert not (out / "run.json").exists()
+    other = imgep(*args[:-1], "--seed", 4, "--out", out, "--resume")
+    assert other.returncode == 2 and len(other.stderr.strip().splitlines()) == 1
+    assert f"{out / 'checkpoint.json'}: the run was started with another seed" in other.stderr
+    resumed = imgep(*args, "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    whole = imgep(*args, "--out", tmp_path / "whole", "--checkpoint-every", 0)
+    assert whole.returncode == 0 and not (tmp_path / "whole/checkpoint.json").exists()
+    a, b = json.loads((out / "run.json").read_text()), json.loads((tmp_path / "whole/run.json").read_text())
+    assert a["history_sha256"] == b["history_sha256"] and len(a["resumed_at"]) == 1
+    assert not list(out.glob("checkpoint*"))
+
+
+@pytest.mark.parametrize(
+    ("make", "extra", "message"),
+    [
+        (False, [], "no checkpoint.json to resume from"),
+        (True, [], "holds a finished run, nothing to resume"),
+        (True, ["--overwrite"], "resume continues the run in it, overwrite would replace it"),
+    ],
+)
+def test_resume_needs_an_unfinished_run(tmp_path, make, extra, message):
+    args = ["explore", "--algo", "rpe", "--episodes", 100, "--out", tmp_path / "run"]
+    if make:
+        assert imgep(*args).returncode == 0
+    (tmp_path / "run").mkdir(exist_ok=True)
+    done = imgep(*args, "--resume", *extra)
+    assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1 and message in done.stderr
+
+
 def test_help_and_module_entry_point():
     done = imgep("explore", "--help")
     assert done.returncode == 0 and "--object-size" in done.stdout and "--controller" in done.stdout

@@ -2,6 +2,8 @@
 
 import json
 import re
+import shutil
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +17,7 @@ from imgep.errors import ImgepError
 from imgep.executors import run_campaign, run_state
 from imgep.formats.manifest import LAST_RUN_FILE, MANIFEST_FILE, MANIFEST_FORMAT, load_manifest
 from imgep.formats.model import ModelFormatError, save_vae
-from imgep.formats.run import RECORD_FILE
+from imgep.formats.run import CHECKPOINT_RECORD, RECORD_FILE
 from imgep.vae import VAEConfig, train_vae
 
 SPEC = """
@@ -79,6 +81,46 @@ def test_a_corrupt_run_is_reported_and_rerun_to_the_same_result(spec, tmp_path, 
     assert again["executed"] == 2 and shas(again) == shas(finished)
     assert any(line.startswith("re-running dmp/rge-efr/seed01") for line in lines)
     assert not list((root / "runs/dmp/rpe/seed00").glob(".*.part"))
+
+
+def _killed(task: dict, monkeypatch, after: int) -> Path:
+    """Execute ``task`` until its rollouts have made ``after`` episodes, then kill it (a Ctrl-C); its folder."""
+    rollout, made = Arm2Balls.rollout, [0]
+
+    def dying(self, params, **kwargs):
+        made[0] += len(params)
+        if made[0] > after:
+            raise KeyboardInterrupt
+        return rollout(self, params, **kwargs)
+
+    with monkeypatch.context() as patch:
+        patch.setattr(Arm2Balls, "rollout", dying)
+        with pytest.raises(KeyboardInterrupt):
+            executors.execute(task)
+    return Path(task["out"])
+
+
+def test_a_killed_run_resumes_from_its_checkpoint_to_the_same_result(spec, tmp_path, finished, monkeypatch):
+    tasks = {t.label: t for t in plan(spec, tmp_path / "killed")}
+    folder = _killed(asdict(tasks["dmp/rge-online/seed01"]), monkeypatch, after=250)
+    kept = json.loads((folder / CHECKPOINT_RECORD).read_text())["episodes_done"]
+    assert 100 < kept < 300 and (folder / "vae.npz").exists()  # every 30 episodes, a tenth of the budget
+    assert run_state(tasks["dmp/rge-online/seed01"]).state == "missing"
+    monkeypatch.setattr("imgep.vae.train_vae", lambda *a, **k: pytest.fail("the kept bootstrap model was retrained"))
+    summary = executors.execute(asdict(tasks["dmp/rge-online/seed01"]))
+    assert summary["history_sha256"] == shas(finished)["rge-online/1"]
+    assert json.loads((folder / RECORD_FILE).read_text())["resumed_at"] == [kept]
+
+
+def test_a_checkpoint_of_another_run_is_set_aside_and_the_run_starts_again(spec, tmp_path, finished, monkeypatch):
+    tasks = {t.label: t for t in plan(spec, tmp_path / "mixed")}
+    other = _killed(asdict(tasks["dmp/rge-efr/seed01"]), monkeypatch, after=250)
+    folder = Path(tasks["dmp/rge-efr/seed00"].out)
+    shutil.copytree(other, folder)  # a checkpoint of seed 1 where seed 0 belongs
+    summary = executors.execute(asdict(tasks["dmp/rge-efr/seed00"]))
+    assert summary["history_sha256"] == shas(finished)["rge-efr/0"]
+    assert "resumed_at" not in json.loads((folder / RECORD_FILE).read_text())
+    assert not (folder / CHECKPOINT_RECORD).exists()
 
 
 def test_runs_made_with_other_settings_are_not_mistaken_for_current_ones(spec, tmp_path, finished):

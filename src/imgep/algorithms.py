@@ -148,9 +148,10 @@ def build_goal_space(
 
     ``model`` is the trained VAE the "vae" algorithms need; ``train_config`` the VAE settings "rge-online" and
     "rge-continual" train with on their bootstrap (default: ``online_train_config``). ``sampler`` (``goal_sampler_of``)
-    and its ``rare`` settings pick the goals; ``continual`` and ``stored`` (models a run kept, by episode) are the
-    continual family's. A SettingError names the setting at fault: "algo" for an environment without observations
-    to learn from, "model" for a missing or wrong-kind model, "goal_sampler" for a sampler the space has not.
+    and its ``rare`` settings pick the goals; ``continual`` is the continual family's, and ``stored`` (models a run
+    kept, by the episode they were trained at) spares the goal spaces trained during a run training them again. A
+    SettingError names the setting at fault: "algo" for an environment without observations to learn from, "model"
+    for a missing or wrong-kind model, "goal_sampler" for a sampler the space has not.
     """
     algo = get_algorithm(name)
     if algo.goal_space is None:
@@ -211,7 +212,8 @@ def online_goal_space(algo: Algorithm, env: Environment, pieces: Pieces) -> Goal
 
     _require_observations(algo, env)
     return LearnedGoalSpace(env, None, sampler=pieces.sampler, bound=pieces.bound, rare=pieces.rare,
-                            train_config=pieces.train_config or online_train_config(), name="vae-online")  # fmt: skip
+                            train_config=pieces.train_config or online_train_config(), name="vae-online",
+                            stored=pieces.stored)  # fmt: skip
 
 
 def continual_goal_space(algo: Algorithm, env: Environment, pieces: Pieces) -> GoalSpace:

@@ -35,6 +35,7 @@ from imgep.cli_args import (
 )
 from imgep.errors import ImgepError, SettingError
 from imgep.explorer import ExploreConfig
+from imgep.formats.run import CHECKPOINT_EVERY
 from imgep.goalspaces import SAMPLERS
 from imgep.metrics import DEFAULT_GRID, checkpoints, coverage_curve
 
@@ -58,6 +59,11 @@ def build_parser() -> Parser:
     ex.add_argument("--seed", type=int_arg, default=0)
     ex.add_argument("--out", type=Path, required=True, help="run folder to create")
     ex.add_argument("--overwrite", action="store_true", help="replace the run already in --out")
+    ex.add_argument("--resume", action="store_true", help="continue the interrupted run in --out from its last "
+                    "checkpoint (with the flags that started it): the history of an uninterrupted run")  # fmt: skip
+    ex.add_argument("--checkpoint-every", type=non_negative_int, default=CHECKPOINT_EVERY, metavar="N",
+                    help=f"keep the episodes so far in --out every N episodes, for --resume (0: never; default "
+                    f"{CHECKPOINT_EVERY})")  # fmt: skip
     ex.add_argument("--no-progress", action="store_true", help="no progress bar even on a terminal")
     add_setting_flags(ex.add_argument_group("explorer settings (default: the authors' campaign values)"),
                       [ExploreConfig], skip={"episodes"})  # fmt: skip
@@ -208,7 +214,7 @@ def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
 
 def cmd_explore(args: argparse.Namespace) -> int:
     from imgep.algorithms import build_goal_space
-    from imgep.formats.run import OutputFolderError, prepare_output
+    from imgep.formats.run import OutputFolderError, prepare_output, prepare_resume
     from imgep.runner import run_exploration
 
     env_config, explore_config = configs_from_args(args)
@@ -219,7 +225,7 @@ def cmd_explore(args: argparse.Namespace) -> int:
     except SettingError as exc:
         raise UsageError(f"--vae {args.vae}: {exc.reason}") if exc.setting == "model" else setting_flag(exc) from None
     try:
-        prepare_output(args.out, args.overwrite)
+        prepare_resume(args.out, args.overwrite) if args.resume else prepare_output(args.out, args.overwrite)
     except OutputFolderError as exc:
         raise UsageError(f"--out {exc}") from None
     with progress_bar(explore_config.episodes, enabled=not args.no_progress) as progress:
@@ -237,6 +243,8 @@ def cmd_explore(args: argparse.Namespace) -> int:
             rare=rare,
             continual=continual,
             progress=progress,
+            resume=args.resume,
+            checkpoint_every=args.checkpoint_every,
         )
     cov = record["coverage"]
     where = args.env if record["controller"] is None else f"{args.env}, {record['controller']}"
@@ -479,7 +487,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: imgep {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("error: interrupted; the run folder holds no complete run", file=sys.stderr)
+        resumable = args.command == "explore"
+        hint = "; the same command with --resume continues from its last checkpoint" if resumable else ""
+        print(f"error: interrupted; the run folder holds no complete run{hint}", file=sys.stderr)
         return 130
 
 

@@ -9,8 +9,8 @@ one space (``Explorer._retrain``).
 
 Each retraining is a function of the run's seed and its archive: its seed and its draw of images come from the
 explorer's model seed and the episode it happens at. Replaying a run's episodes therefore retrains at the same
-episodes on the same images; a model given in ``stored`` (the models a run kept, keyed by episode) is used instead
-of training it again, after checking it was trained on the same images.
+episodes on the same images; a model given in ``stored`` (the models a run kept, keyed by episode: its bootstrap's
+and its retrainings') is used instead of training it again, after checking it was trained on the same images.
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ import numpy as np
 
 from imgep.configs import setting
 from imgep.contract import Environment, Outcome
-from imgep.errors import ImgepError, check_settings
-from imgep.goalspaces import LearnedGoalSpace
+from imgep.errors import check_settings
+from imgep.goalspaces import LearnedGoalSpace, StoredModelError
 from imgep.sampling import RareConfig
 
 
@@ -47,7 +47,7 @@ class ContinualConfig:
         )  # fmt: skip
 
 
-class RetrainError(ImgepError):
+class RetrainError(StoredModelError):
     """A stored model that is not the retraining it stands for (other images, or another episode)."""
 
 
@@ -76,11 +76,10 @@ class ContinualGoalSpace(LearnedGoalSpace):
         stored: dict[int, object] | None = None,
     ) -> None:
         super().__init__(env, None, sampler=sampler, bound=bound, train_config=train_config, name="vae-continual",
-                         rare=rare)  # fmt: skip
+                         rare=rare, stored=stored)  # fmt: skip
         self.continual = continual or ContinualConfig()
         self.retrainings: list[dict] = []
         self.models: dict[int, object] = {}
-        self.stored = dict(stored or {})
         self.timings["retrain"] = 0.0
         self._next: int | None = None
 

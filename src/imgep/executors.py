@@ -2,8 +2,9 @@
 
 A run counts as finished when its record says ``complete``, its history matches the record's checksum and
 length, and the record's algorithm, seed, config and model fingerprint are the ones the spec asks for now.  A run
-that fails any of these is reported and re-run from its seed, so a corrupt run never reaches the statistics, and
-a run made with an older model or other settings is not mistaken for the current one.  Every run fixes its torch
+that fails any of these is reported and re-run from its seed (resumed from its checkpoint, when an interrupted run
+of the same task left one), so a corrupt run never reaches the statistics, and a run made with an older model or
+other settings is not mistaken for the current one.  Every run fixes its torch
 thread count (the spec's ``threads``), which keeps its floats identical whichever executor computed it.
 """
 
@@ -23,6 +24,7 @@ from imgep.formats.manifest import MANIFEST_FILE, load_manifest, write_last_run,
 from imgep.formats.run import RECORD_FILE, RunFormatError, load_run
 
 DASK_CONNECT_TIMEOUT = "10s"
+CHECKPOINTS = 10  # a campaign's run keeps its episodes so far every tenth of its budget: a killed run resumes there
 
 
 @dataclass(frozen=True)
@@ -77,14 +79,15 @@ def run_state(task: RunTask) -> RunState:
 
 
 def execute(task_dict: dict) -> dict:
-    """Run one task (a RunTask as a dict) into its folder, replacing whatever is there; returns a summary.
+    """Run one task (a RunTask as a dict) into its folder, replacing whatever is there (or resuming the checkpoint
+    an interrupted run of this very task left there); returns a summary.
 
     A top-level function of plain data, so that process pools and Dask workers can call it.
     """
     import torch
 
     from imgep.explorer import ExploreConfig
-    from imgep.formats.run import prepare_output
+    from imgep.formats.run import CHECKPOINT_RECORD, prepare_output
     from imgep.runner import run_exploration
 
     task = RunTask(**task_dict)
@@ -93,22 +96,18 @@ def execute(task_dict: dict) -> dict:
     rare, continual = _beyond(task)
     for stale in out.glob(".*.part"):  # temporaries of a run killed mid-write
         stale.unlink()
+    settings = dict(algo=task.algo, env=task.env_name, env_config=task.env,
+                    explore_config=ExploreConfig(**task.explore), seed=task.seed, out=out,
+                    model_path=Path(task.model_path) if task.model_path else None, goal_sampler=task.goal_sampler,
+                    goal_bound=task.goal_bound, train_config=_train_config(task), rare=rare,
+                    continual=continual, checkpoint_every=max(1, task.explore["episodes"] // CHECKPOINTS))  # fmt: skip
+    if (out / CHECKPOINT_RECORD).exists():
+        try:
+            return _summary(task, run_exploration(**settings, resume=True))
+        except ImgepError:  # a checkpoint of other settings, or a damaged one: the run starts again from its seed
+            pass
     prepare_output(out, overwrite=True)
-    record = run_exploration(
-        algo=task.algo,
-        env=task.env_name,
-        env_config=task.env,
-        explore_config=ExploreConfig(**task.explore),
-        seed=task.seed,
-        out=out,
-        model_path=Path(task.model_path) if task.model_path else None,
-        goal_sampler=task.goal_sampler,
-        goal_bound=task.goal_bound,
-        train_config=_train_config(task),
-        rare=rare,
-        continual=continual,
-    )
-    return _summary(task, record)
+    return _summary(task, run_exploration(**settings))
 
 
 def _beyond(task: RunTask):
@@ -139,6 +138,7 @@ def _summary(task: RunTask, record: dict) -> dict:
         "final_coverage": record["coverage"]["ratio"][-1],
         "model_fingerprint": (record.get("model") or {}).get("fingerprint"),
         "wall_seconds": record["wall_seconds"],
+        "resumed_at": record.get("resumed_at", []),
     }
 
 
@@ -248,8 +248,9 @@ def _collect(results, total: int, started: float, log) -> list[str]:
             failures.append(f"{label}: {type(result).__name__}: {result}")
             log(f"[{done}/{total}] FAILED {label}: {result} ({elapsed:.0f} s)")
         else:
+            resumed = f", resumed at episode {result['resumed_at'][-1]}" if result["resumed_at"] else ""
             log(f"[{done}/{total}] {label}: coverage {result['final_coverage']:.4f} "
-                f"in {result['wall_seconds']:.1f} s ({elapsed:.0f} s elapsed)")  # fmt: skip
+                f"in {result['wall_seconds']:.1f} s{resumed} ({elapsed:.0f} s elapsed)")  # fmt: skip
     return failures
 
 
@@ -265,7 +266,8 @@ def _manifest(spec: CampaignSpec, root: Path, tasks: list[RunTask]) -> dict:
     runs, numerics = [], []
     for task in tasks:
         record, _ = load_run(Path(task.out))  # checked again: the manifest lists only runs that verify now
-        summary = {k: v for k, v in _summary(task, record).items() if k != "wall_seconds"}
+        # how the run was computed (its time, where it was resumed) stays out: the same runs give the same manifest
+        summary = {k: v for k, v in _summary(task, record).items() if k not in ("wall_seconds", "resumed_at")}
         path = str(Path(task.out).relative_to(root))
         platform = (record.get("provenance") or {}).get("numerics")
         runs.append({**summary, "path": path, "numerics_key": platform["key"] if platform else None})

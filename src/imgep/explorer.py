@@ -173,8 +173,12 @@ class Explorer:
     # ------------------------------------------------------------------------------------------------------
     # the loop and the replay
     # ------------------------------------------------------------------------------------------------------
-    def run(self, progress: Callable[[int], None] | None = None) -> History:
-        """Step ``env`` through the rest of the budget; ``progress(n_done)`` is called now and then."""
+    def run(
+        self, progress: Callable[[int], None] | None = None, checkpoint: Callable[[int], None] | None = None
+    ) -> History:
+        """Step ``env`` through the rest of the budget; ``progress(n_done)`` is called now and then, and
+        ``checkpoint(n_done)`` after each complete proposal (no episode pending: a replay of the history so far
+        resumes the run exactly)."""
         env = self.env
         done = self.history.outcome(slice(0, self.history.size)) if self.history.size else None
         env.seed(self.env_seed, after=done)
@@ -188,6 +192,8 @@ class Explorer:
                 outcome = env.rerun(p.params, self.history.outcome(slice(p.repeats, p.repeats + 1), copy=False))
             timings["rollout"] += time.perf_counter() - started
             self.tell(outcome)
+            if checkpoint is not None and not self.done:
+                checkpoint(self.history.size)
             if progress and (p.phase == "bootstrap" or self.history.size - reported >= PROGRESS_EVERY):
                 reported = self.history.size
                 progress(reported)

@@ -19,6 +19,7 @@ import numpy as np
 
 from imgep.contract import Environment, Outcome
 from imgep.errors import ImgepError, SettingError
+from imgep.fileio import fingerprint_images
 from imgep.sampling import ClippedNormal, GoalSampler, KernelDensity, RareConfig, RareGoals, UniformBox
 
 
@@ -142,6 +143,10 @@ class EngineeredGoalSpace:
         }
 
 
+class StoredModelError(ImgepError):
+    """A model a run kept that is not the training it stands for (other images, seed or starting model)."""
+
+
 class LearnedGoalSpace:
     """A goal space learned from images (Algorithms 2 and 3): the encoding is the VAE posterior mean μ(o).
 
@@ -151,7 +156,9 @@ class LearnedGoalSpace:
     it grows (``RareGoals``). ``modular`` sorts the latents by decreasing KL and makes consecutive pairs the modules;
     the encoding's columns are then stored in that sorted order (``latent_order``).
 
-    Without a model the space is fitted on the run's own bootstrap observations (``fit``, the "Online" variant).
+    Without a model the space is fitted on the run's own bootstrap observations (``fit``, the "Online" variant); a
+    model in ``stored`` (the models a run kept, by the episode they were trained at) is used instead of training it
+    again, once checked to be that training's.
     """
 
     def __init__(
@@ -165,12 +172,14 @@ class LearnedGoalSpace:
         train_config=None,
         name: str = "vae",
         rare: RareConfig | None = None,
+        stored: dict[int, object] | None = None,
     ) -> None:
         if sampler not in SAMPLERS:
             raise SettingError("goal_sampler", sampler, f"choose {', '.join(SAMPLERS)}")
         self.env, self.modular, self.sampler_kind, self.bound = env, modular, sampler, bound
         self.rare = rare or RareConfig()
         self.train_config, self.name = train_config, name
+        self.stored = dict(stored or {})
         self.model = None
         self.modules: tuple[Module, ...] = ()
         self.trained_on: int | None = None
@@ -192,7 +201,12 @@ class LearnedGoalSpace:
 
         images = self._observe(outcome)
         started = time.perf_counter()
-        model = train_vae(images, self.train_config, seed=seed, progress=progress)
+        model = self.stored.get(len(images))
+        if model is None:
+            model = train_vae(images, self.train_config, seed=seed, progress=progress)
+        elif (model.training.get("images_sha256"), model.training.get("seed")) != (fingerprint_images(images), seed):
+            raise StoredModelError(f"the stored model of the bootstrap ({len(images)} episodes) was trained on other "
+                                   "images or with another seed than this run's")  # fmt: skip
         self.timings["train"] += time.perf_counter() - started
         self.trained_on = len(images)
         self._use(model)

@@ -26,6 +26,7 @@ from imgep.explorer import Explorer
 from imgep.fileio import jsonable
 from imgep.formats import robotrecords as records
 from imgep.formats.robotlog import LogError, RunWriter
+from imgep.formats.run import load_kept_models
 from imgep.provenance import environment
 
 
@@ -127,7 +128,7 @@ def capture(
     retraining's model is kept in ``out/goal-spaces`` and logged as an event, and a resume uses those models
     instead of training them again."""
     out = Path(out)
-    stored = load_snapshots(out) if resume else None
+    stored = load_kept_models(out) if resume else None
     goal_space = build_goal_space(algo, env, model=model, train_config=train_config or robot_train_config(),
                                   sampler=goal_sampler, rare=rare, continual=continual, stored=stored)  # fmt: skip
     explorer = Explorer(env, goal_space, explore, seed)
@@ -198,17 +199,6 @@ def _keep_snapshot(writer: RunWriter, space) -> None:
     if not record["reused"]:
         save_vae(folder / snapshot_name(record["episode"]), space.models[record["episode"]])
     writer.event("goal_space_retrained", **record)
-
-
-def load_snapshots(out: Path) -> dict[int, object]:
-    """The models a continual run kept in ``out/goal-spaces``, by the episode they were trained at."""
-    from imgep.formats.model import load_vae
-    from imgep.formats.run import MODELS_FOLDER
-
-    folder = Path(out) / MODELS_FOLDER
-    if not folder.is_dir():
-        return {}
-    return {int(p.stem.split("-")[1]): load_vae(p) for p in sorted(folder.glob("episode-*.npz"))}
 
 
 def _replay(explorer: Explorer, env: Environment, log, fields) -> None:

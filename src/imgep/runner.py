@@ -10,9 +10,10 @@ from pathlib import Path
 from imgep.algorithms import build_goal_space, goal_sampler_of
 from imgep.continual import ContinualConfig, verify
 from imgep.envs import make_env
-from imgep.explorer import ExploreConfig, Explorer
+from imgep.explorer import ExploreConfig, Explorer, ResumeError
 from imgep.fileio import jsonable
-from imgep.formats.run import HISTORY_FILE, MODEL_FILE, MODELS_FOLDER, save_history, snapshot_name, write_record
+from imgep.formats import run as run_format
+from imgep.formats.run import CHECKPOINT_EVERY, HISTORY_FILE, MODEL_FILE, MODELS_FOLDER, save_history, snapshot_name
 from imgep.metrics import coverage_record
 from imgep.provenance import environment
 from imgep.sampling import RareConfig
@@ -61,6 +62,8 @@ def run_exploration(
     rare: RareConfig | None = None,
     continual: ContinualConfig | None = None,
     progress: Callable[[int], None] | None = None,
+    resume: bool = False,
+    checkpoint_every: int = CHECKPOINT_EVERY,
 ) -> dict:
     """Run one exploration of environment ``env`` (its constants ``env_config``) into the folder ``out`` (made if
     missing; the command line and campaigns prepare it first) and return its record.
@@ -70,64 +73,118 @@ def run_exploration(
     online preset); ``goal_sampler`` (default: the algorithm's, else the prior) and ``rare`` pick the goals;
     ``continual`` is RGE-Continual's schedule of retrainings (default ``ContinualConfig()``), whose models are kept
     in ``out/goal-spaces`` and checked on held-out renders (``imgep.continual.verify``) into the record.
+
+    Every ``checkpoint_every`` episodes (0: never) the run keeps its episodes so far and the models it trained in
+    ``out``; ``resume`` continues from there, with the models kept, to the history an uninterrupted run writes.
+    A checkpoint of another run (algorithm, environment, seed, config, model) raises ResumeError naming what differs.
     """
-    Path(out).mkdir(parents=True, exist_ok=True)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     environment_ = make_env(env, env_config)
     if model is None and model_path is not None:
         from imgep.formats.model import load_vae
 
         model = load_vae(model_path)
     goal_sampler = goal_sampler_of(algo, goal_sampler)
+    fields = [dataclasses.asdict(f) for f in (*environment_.outcome_fields, *environment_.context_fields)]
+    checkpoint = run_format.load_checkpoint(out, fields) if resume else None
     goal_space = build_goal_space(algo, environment_, model=model, train_config=train_config, sampler=goal_sampler,
-                                  bound=goal_bound, rare=rare, continual=continual)  # fmt: skip
+                                  bound=goal_bound, rare=rare, continual=continual,
+                                  stored=run_format.load_kept_models(out) if resume else None)  # fmt: skip
     continual = getattr(goal_space, "continual", None)
+    identity = {"algo": algo, "env": environment_.name, "seed": seed,
+                "config": run_config(explore_config, environment_.config, goal_sampler, goal_bound,
+                                     getattr(goal_space, "train_config", None), rare=rare, continual=continual),
+                "model_fingerprint": model.fingerprint if model is not None else None}  # fmt: skip
     explorer = Explorer(environment_, goal_space, explore_config, seed)
-    started = time.perf_counter()
-    history = explorer.run(progress)
+    resumed_at = _resume(explorer, checkpoint, identity, out) if checkpoint is not None else []
+    keeper = _Checkpoints(out, explorer, {**identity, "resumed_at": resumed_at}, checkpoint_every)
+    started, done_before = time.perf_counter(), explorer.history.size
+    history = explorer.run(progress, keeper if checkpoint_every else None)
     loop_seconds = time.perf_counter() - started
     arrays = history.arrays()
-    sha = save_history(Path(out) / HISTORY_FILE, arrays, explorer.phases)
+    sha = save_history(out / HISTORY_FILE, arrays, explorer.phases)
     model_record = None
     if goal_space is not None and getattr(goal_space, "model", None) is not None:
-        model_record = {"path": str(model_path) if model_path else _save_models(Path(out), goal_space),
+        model_record = {"path": str(model_path) if model_path else keeper.keep_models(),
                         **goal_space.model.describe()}  # fmt: skip
     evaluated = arrays[environment_.evaluated]
-    return write_record(Path(out), {
+    record = run_format.write_record(out, {
         "status": "complete",
         "algo": algo,
         "env": environment_.name,
         "controller": getattr(environment_.config, "controller", None),
         "n_params": environment_.n_params,
         "seed": seed,
-        "config": run_config(explore_config, environment_.config, goal_sampler, goal_bound,
-                             getattr(goal_space, "train_config", None), rare=rare, continual=continual),
-        "outcome_fields": [dataclasses.asdict(f) for f in (*environment_.outcome_fields, *environment_.context_fields)],
+        "config": identity["config"],
+        "outcome_fields": fields,
         "evaluated": environment_.evaluated,
         "goal_space": goal_space.describe() if goal_space is not None else None,
         "model": model_record,
         **({"goal_space_checks": verify(environment_, goal_space.models)} if continual is not None else {}),
         "interest": explorer.chooser.interest.tolist() if explorer.chooser is not None else None,
+        **({"resumed_at": resumed_at} if resumed_at else {}),
         "provenance": environment(),
         "wall_seconds": time.perf_counter() - started,
         "loop_seconds": loop_seconds,
-        "episodes_per_second": explore_config.episodes / loop_seconds,
+        "episodes_per_second": (explore_config.episodes - done_before) / loop_seconds,
         "timings": {**explorer.timings, **getattr(goal_space, "timings", {})},
         **environment_.summary(history.outcome(slice(0, history.size))),
         "coverage": coverage_record(evaluated, *environment_.evaluated_bounds),
         "history_sha256": sha,
     })  # fmt: skip
+    run_format.drop_checkpoint(out)
+    return record
 
 
-def _save_models(out: Path, goal_space) -> str:
-    """Keep the models a run trained beside its history (for diagnostics, and a continual run's resume); returns
-    the final one's path in the folder: ``vae.npz``, or a continual run's last ``goal-spaces/episode-NNNNNN.npz``."""
-    from imgep.formats.model import save_vae
+def _resume(explorer: Explorer, checkpoint: tuple[dict, dict], identity: dict, out: Path) -> list[int]:
+    """Replay a checkpoint of this very run through ``explorer``; returns the episodes it was resumed at so far."""
+    record, arrays = checkpoint
+    for key, value in identity.items():
+        if record.get(key) != value:
+            what = key
+            if isinstance(value, dict) and isinstance(record.get(key), dict):
+                what = ", ".join(f"{key}.{k}" for k in sorted({*value, *record[key]})
+                                 if value.get(k) != record[key].get(k))  # fmt: skip
+            raise ResumeError(f"{out / run_format.CHECKPOINT_RECORD}: the run was started with another {what} than "
+                              "this command's; resume it with the command that started it")  # fmt: skip
+    explorer.replay(arrays)
+    return [*record.get("resumed_at", []), explorer.history.size]
 
-    models = getattr(goal_space, "models", None)
-    if not models:
-        save_vae(out / MODEL_FILE, goal_space.model)
-        return MODEL_FILE
-    (out / MODELS_FOLDER).mkdir(exist_ok=True)
-    for episode, model in models.items():
-        save_vae(out / MODELS_FOLDER / snapshot_name(episode), model)
-    return f"{MODELS_FOLDER}/{snapshot_name(max(models))}"
+
+class _Checkpoints:
+    """Keeps a run's episodes so far every ``every`` episodes, and the models it trained, in its folder ``out``."""
+
+    def __init__(self, out: Path, explorer: Explorer, identity: dict, every: int) -> None:
+        self.out, self.explorer, self.identity, self.every = out, explorer, identity, every
+        self.last, self.kept = explorer.history.size, set()
+
+    def __call__(self, done: int) -> None:
+        if done - self.last < self.every:
+            return
+        if getattr(self.explorer.goal_space, "train_config", None) is not None:  # trained during the run
+            self.keep_models()
+        run_format.save_checkpoint(self.out, self.explorer.history.arrays(), self.explorer.phases, self.identity)
+        self.last = done
+
+    def keep_models(self) -> str | None:
+        """Save the models trained so far (not yet saved) beside the history; returns the current one's path in the
+        folder: ``vae.npz``, or a continual run's last ``goal-spaces/episode-NNNNNN.npz`` (None before any)."""
+        from imgep.formats.model import save_vae
+
+        space = self.explorer.goal_space
+        if getattr(space, "model", None) is None:
+            return None
+        models = getattr(space, "models", None)
+        if models is None:
+            if MODEL_FILE not in self.kept:
+                save_vae(self.out / MODEL_FILE, space.model)
+                self.kept.add(MODEL_FILE)
+            return MODEL_FILE
+        (self.out / MODELS_FOLDER).mkdir(exist_ok=True)
+        for episode, model in models.items():
+            name = f"{MODELS_FOLDER}/{snapshot_name(episode)}"
+            if name not in self.kept:
+                save_vae(self.out / name, model)
+                self.kept.add(name)
+        return f"{MODELS_FOLDER}/{snapshot_name(max(models))}"

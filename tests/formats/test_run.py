@@ -8,15 +8,20 @@ import pytest
 from imgep.errors import ImgepError
 from imgep.explorer import ExploreConfig
 from imgep.formats.run import (
+    CHECKPOINT_RECORD,
     FORMAT_VERSION,
     HISTORY_FILE,
     RECORD_FILE,
     OutputFolderError,
     RunFormatError,
+    checkpoint_name,
+    drop_checkpoint,
+    load_checkpoint,
     load_history,
     load_record,
     load_run,
     prepare_output,
+    save_checkpoint,
     save_history,
     write_record,
 )
@@ -210,3 +215,38 @@ def test_output_folder_rules(tmp_path, finished_run):
         prepare_output(afile, overwrite=False)
     with pytest.raises(OutputFolderError, match="cannot write there"):
         prepare_output(afile / "run", overwrite=False)
+
+
+def _partial(arrays: dict, n: int) -> dict:
+    return {k: v[:n] for k, v in arrays.items() if k != "phase_names"}
+
+
+def test_a_checkpoint_killed_mid_write_leaves_the_one_before(finished_run):
+    out, record = finished_run
+    arrays = load_history(out / HISTORY_FILE, OUTCOME_FIELDS)
+    identity = {"algo": "mge-efr", "seed": 1}
+    save_checkpoint(out, _partial(arrays, 100), PHASES, identity)
+    save_history(out / checkpoint_name(200), _partial(arrays, 200), PHASES)  # killed before its record was written
+    kept, history = load_checkpoint(out, OUTCOME_FIELDS)
+    assert kept["episodes_done"] == 100 and kept["seed"] == 1 and len(history["params"]) == 100
+    np.testing.assert_array_equal(history["params"], arrays["params"][:100])
+    save_checkpoint(out, _partial(arrays, 300), PHASES, identity)
+    assert sorted(p.name for p in out.glob("checkpoint-*.npz")) == [checkpoint_name(300)]  # the older ones dropped
+    (out / RECORD_FILE).unlink()
+    (out / HISTORY_FILE).unlink()
+    prepare_output(out, overwrite=True)  # a folder holding only a checkpoint is a run folder
+    assert list(out.iterdir()) == []
+
+
+def test_a_checkpoint_record_without_its_history_is_refused(finished_run):
+    out, _ = finished_run
+    arrays = load_history(out / HISTORY_FILE, OUTCOME_FIELDS)
+    save_checkpoint(out, _partial(arrays, 100), PHASES, {})
+    (out / checkpoint_name(100)).unlink()
+    with pytest.raises(RunFormatError, match=checkpoint_name(100)):
+        load_checkpoint(out, OUTCOME_FIELDS)
+    (out / CHECKPOINT_RECORD).write_text("{")
+    with pytest.raises(RunFormatError, match="checkpoint record"):
+        load_checkpoint(out, OUTCOME_FIELDS)
+    drop_checkpoint(out)
+    assert not (out / CHECKPOINT_RECORD).exists()

@@ -4,6 +4,10 @@ Both are written atomically and ``run.json`` last: a folder without it, or whose
 ``"status": "complete"``, is not a finished run. The history's columns are ``params``, the environment's outcome
 fields and, where the context varies, its context fields (all listed in the record's ``outcome_fields``) and
 ``context_encoding``, ``encoding``, ``goal``, ``phase`` (an index into ``phase_names``) and ``module``.
+
+An unfinished run keeps a checkpoint in its folder: ``checkpoint-NNNNNN.npz`` (its first NNNNNN episodes, as a
+history), ``checkpoint.json`` (the run it belongs to, written after the history it names) and the models it trained
+so far; the finished run drops it.
 """
 
 from __future__ import annotations
@@ -20,6 +24,8 @@ FORMAT_VERSION = 2
 HISTORY_FILE, RECORD_FILE = "history.npz", "run.json"
 MODEL_FILE = "vae.npz"  # the goal-space model a run trained on its own bootstrap (rge-online)
 MODELS_FOLDER = "goal-spaces"  # a continual run's model after its bootstrap and each retraining: episode-NNNNNN.npz
+CHECKPOINT_RECORD = "checkpoint.json"  # an unfinished run: what it is, and which checkpoint-NNNNNN.npz holds it
+CHECKPOINT_EVERY = 1000  # episodes between an unfinished run's checkpoints, by default
 
 
 def snapshot_name(episode: int) -> str:
@@ -53,7 +59,7 @@ def prepare_output(out: Path, overwrite: bool) -> None:
     if out.is_dir() and any(out.iterdir()):
         if not overwrite:
             raise OutputFolderError(f"{out}: folder is not empty (overwrite to replace the run in it)")
-        if not (out / RECORD_FILE).exists() and not (out / HISTORY_FILE).exists():
+        if not any((out / name).exists() for name in (RECORD_FILE, HISTORY_FILE, CHECKPOINT_RECORD)):
             raise OutputFolderError(f"{out}: not a run folder, refusing to overwrite it")
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -69,6 +75,17 @@ def prepare_output(out: Path, overwrite: bool) -> None:
                 shutil.rmtree(stale)
             else:
                 stale.unlink()
+
+
+def prepare_resume(out: Path, overwrite: bool) -> None:
+    """Check ``out`` holds an unfinished run to resume (``overwrite`` would contradict it)."""
+    out = Path(out)
+    if overwrite:
+        raise OutputFolderError(f"{out}: resume continues the run in it, overwrite would replace it: give one")
+    if (out / RECORD_FILE).exists():
+        raise OutputFolderError(f"{out}: holds a finished run, nothing to resume")
+    if not (out / CHECKPOINT_RECORD).exists():
+        raise OutputFolderError(f"{out}: no {CHECKPOINT_RECORD} to resume from (the run kept none, or is elsewhere)")
 
 
 def save_history(path: Path, arrays: dict[str, np.ndarray], phases: tuple[str, ...]) -> str:
@@ -129,3 +146,57 @@ def load_run(folder: Path) -> tuple[dict, dict[str, np.ndarray]]:
     if len(arrays["params"]) != record.get("config", {}).get("episodes"):
         raise RunFormatError(f"{history_path}: {len(arrays['params'])} episodes, record says otherwise")
     return record, arrays
+
+
+# ----------------------------------------------------------------------------------------------------------
+# the checkpoint of an unfinished run
+# ----------------------------------------------------------------------------------------------------------
+def checkpoint_name(episodes: int) -> str:
+    return f"checkpoint-{episodes:06d}.npz"
+
+
+def save_checkpoint(folder: Path, arrays: dict[str, np.ndarray], phases: tuple[str, ...], identity: dict) -> None:
+    """Keep the first episodes of an unfinished run: their history, then the record naming it and the run
+    (``identity``: algorithm, environment, seed, config, model), then drop the older history. A run killed at any
+    point leaves a record and the history it names."""
+    folder, n = Path(folder), len(arrays["params"])
+    sha = save_history(folder / checkpoint_name(n), arrays, phases)
+    write_json(folder / CHECKPOINT_RECORD, jsonable({"format": FORMAT_VERSION, "status": "partial", **identity,
+                                                     "episodes_done": n, "history_sha256": sha}))  # fmt: skip
+    for old in folder.glob("checkpoint-*.npz"):
+        if old.name != checkpoint_name(n):
+            old.unlink()
+
+
+def load_checkpoint(folder: Path, outcome_fields: list) -> tuple[dict, dict[str, np.ndarray]]:
+    """An unfinished run's checkpoint record and its history, checked against each other."""
+    path = Path(folder) / CHECKPOINT_RECORD
+    record = read_json(path, RunFormatError, "checkpoint record")
+    if not isinstance(record, dict) or record.get("format") != FORMAT_VERSION or "episodes_done" not in record:
+        raise RunFormatError(f"{path}: not a checkpoint record of format {FORMAT_VERSION}")
+    history = Path(folder) / checkpoint_name(int(record["episodes_done"]))
+    arrays = load_history(history, outcome_fields)
+    if file_sha256(history) != record.get("history_sha256") or len(arrays["params"]) != record["episodes_done"]:
+        raise RunFormatError(f"{history}: does not match {path}")
+    return record, arrays
+
+
+def drop_checkpoint(folder: Path) -> None:
+    """Remove a finished run's checkpoint (its record first)."""
+    (Path(folder) / CHECKPOINT_RECORD).unlink(missing_ok=True)
+    for old in Path(folder).glob("checkpoint-*.npz"):
+        old.unlink()
+
+
+def load_kept_models(folder: Path) -> dict[int, object]:
+    """The models a run kept beside its history or log, by the episode they were trained at: a continual run's
+    ``goal-spaces/episode-NNNNNN.npz``, an Online run's ``vae.npz`` (trained on its bootstrap, the images it
+    records)."""
+    from imgep.formats.model import load_vae
+
+    folder = Path(folder)
+    kept = {int(p.stem.split("-")[1]): load_vae(p) for p in sorted((folder / MODELS_FOLDER).glob("episode-*.npz"))}
+    if (folder / MODEL_FILE).exists():
+        model = load_vae(folder / MODEL_FILE)
+        kept.setdefault(int(model.training["n_images"]), model)
+    return kept
