@@ -46,3 +46,24 @@ def data(uniform_data):
 @pytest.fixture
 def vae(small_vae):
     return small_vae
+
+
+@pytest.fixture
+def interrupt(monkeypatch):
+    """``interrupt(call, after)``: ``call()`` until Arm2Balls' rollouts have made ``after`` episodes, then a Ctrl-C."""
+
+    def interrupted(call, after: int) -> None:
+        rollout, made = Arm2Balls.rollout, [0]
+
+        def counting(self, params, **kwargs):
+            made[0] += len(params)
+            if made[0] > after:
+                raise KeyboardInterrupt
+            return rollout(self, params, **kwargs)
+
+        with monkeypatch.context() as patch:
+            patch.setattr(Arm2Balls, "rollout", counting)
+            with pytest.raises(KeyboardInterrupt):
+                call()
+
+    return interrupted

@@ -83,26 +83,11 @@ def test_a_corrupt_run_is_reported_and_rerun_to_the_same_result(spec, tmp_path, 
     assert not list((root / "runs/dmp/rpe/seed00").glob(".*.part"))
 
 
-def _killed(task: dict, monkeypatch, after: int) -> Path:
-    """Execute ``task`` until its rollouts have made ``after`` episodes, then kill it (a Ctrl-C); its folder."""
-    rollout, made = Arm2Balls.rollout, [0]
-
-    def dying(self, params, **kwargs):
-        made[0] += len(params)
-        if made[0] > after:
-            raise KeyboardInterrupt
-        return rollout(self, params, **kwargs)
-
-    with monkeypatch.context() as patch:
-        patch.setattr(Arm2Balls, "rollout", dying)
-        with pytest.raises(KeyboardInterrupt):
-            executors.execute(task)
-    return Path(task["out"])
-
-
-def test_a_killed_run_resumes_from_its_checkpoint_to_the_same_result(spec, tmp_path, finished, monkeypatch):
+def test_a_killed_run_resumes_from_its_checkpoint_to_the_same_result(spec, tmp_path, finished, interrupt, monkeypatch):
     tasks = {t.label: t for t in plan(spec, tmp_path / "killed")}
-    folder = _killed(asdict(tasks["dmp/rge-online/seed01"]), monkeypatch, after=250)
+    task = asdict(tasks["dmp/rge-online/seed01"])
+    interrupt(lambda: executors.execute(task), after=250)  # killed: a Ctrl-C once its rollouts made 250 episodes
+    folder = Path(task["out"])
     kept = json.loads((folder / CHECKPOINT_RECORD).read_text())["episodes_done"]
     assert 100 < kept < 300 and (folder / "vae.npz").exists()  # every 30 episodes, a tenth of the budget
     assert run_state(tasks["dmp/rge-online/seed01"]).state == "missing"
@@ -112,11 +97,12 @@ def test_a_killed_run_resumes_from_its_checkpoint_to_the_same_result(spec, tmp_p
     assert json.loads((folder / RECORD_FILE).read_text())["resumed_at"] == [kept]
 
 
-def test_a_checkpoint_of_another_run_is_set_aside_and_the_run_starts_again(spec, tmp_path, finished, monkeypatch):
+def test_a_checkpoint_of_another_run_is_set_aside_and_the_run_starts_again(spec, tmp_path, finished, interrupt):
     tasks = {t.label: t for t in plan(spec, tmp_path / "mixed")}
-    other = _killed(asdict(tasks["dmp/rge-efr/seed01"]), monkeypatch, after=250)
+    other = asdict(tasks["dmp/rge-efr/seed01"])
+    interrupt(lambda: executors.execute(other), after=250)
     folder = Path(tasks["dmp/rge-efr/seed00"].out)
-    shutil.copytree(other, folder)  # a checkpoint of seed 1 where seed 0 belongs
+    shutil.copytree(other["out"], folder)  # a checkpoint of seed 1 where seed 0 belongs
     summary = executors.execute(asdict(tasks["dmp/rge-efr/seed00"]))
     assert summary["history_sha256"] == shas(finished)["rge-efr/0"]
     assert "resumed_at" not in json.loads((folder / RECORD_FILE).read_text())

@@ -6,7 +6,6 @@ import pytest
 
 from imgep.algorithms import get_algorithm
 from imgep.continual import ContinualConfig
-from imgep.envs.arm2balls import Arm2Balls
 from imgep.explorer import ResumeError
 from imgep.formats.run import CHECKPOINT_RECORD, RunFormatError, checkpoint_name, load_run
 from imgep.goalspaces import StoredModelError
@@ -27,22 +26,6 @@ def run(algo, out, seed=0, resume=False, checkpoint_every=50, **settings):
                            checkpoint_every=checkpoint_every)  # fmt: skip
 
 
-def interrupted(algo, out, monkeypatch, after, every=50, **settings):
-    """Run ``algo`` into ``out`` until its rollouts have made ``after`` episodes, then interrupt it (a Ctrl-C)."""
-    rollout, made = Arm2Balls.rollout, [0]
-
-    def counting(self, params, **kwargs):
-        made[0] += len(params)
-        if made[0] > after:
-            raise KeyboardInterrupt
-        return rollout(self, params, **kwargs)
-
-    with monkeypatch.context() as patch:
-        patch.setattr(Arm2Balls, "rollout", counting)
-        with pytest.raises(KeyboardInterrupt):
-            run(algo, out, checkpoint_every=every, **settings)
-
-
 @pytest.fixture(scope="module")
 def whole(tmp_path_factory):
     """Each algorithm's uninterrupted run, without checkpoints: its record."""
@@ -51,8 +34,8 @@ def whole(tmp_path_factory):
 
 
 @pytest.mark.parametrize("algo", list(EPISODES))
-def test_a_resumed_run_writes_the_history_of_the_uninterrupted_one(whole, tmp_path, monkeypatch, algo):
-    interrupted(algo, tmp_path, monkeypatch, after=250)
+def test_a_resumed_run_writes_the_history_of_the_uninterrupted_one(whole, tmp_path, interrupt, algo):
+    interrupt(lambda: run(algo, tmp_path), after=250)
     kept = json.loads((tmp_path / CHECKPOINT_RECORD).read_text())
     assert kept["status"] == "partial" and 150 <= kept["episodes_done"] < EPISODES[algo] and kept["seed"] == 0
     assert sorted(p.name for p in tmp_path.glob("checkpoint-*.npz")) == [checkpoint_name(kept["episodes_done"])]
@@ -64,8 +47,8 @@ def test_a_resumed_run_writes_the_history_of_the_uninterrupted_one(whole, tmp_pa
     assert not (tmp_path / CHECKPOINT_RECORD).exists() and not list(tmp_path.glob("checkpoint-*.npz"))
 
 
-def test_a_resume_uses_the_models_the_run_kept_instead_of_training_them(whole, tmp_path, monkeypatch):
-    interrupted("rge-continual", tmp_path, monkeypatch, after=290, every=20)
+def test_a_resume_uses_the_models_the_run_kept_instead_of_training_them(whole, tmp_path, interrupt, monkeypatch):
+    interrupt(lambda: run("rge-continual", tmp_path, checkpoint_every=20), after=290)
     assert json.loads((tmp_path / CHECKPOINT_RECORD).read_text())["episodes_done"] >= 270  # after both retrainings
     monkeypatch.setattr("imgep.vae.train_vae", lambda *a, **k: pytest.fail("a kept model was trained again"))
     record = run("rge-continual", tmp_path, resume=True)
@@ -73,33 +56,33 @@ def test_a_resume_uses_the_models_the_run_kept_instead_of_training_them(whole, t
     assert record["history_sha256"] == whole["rge-continual"]["history_sha256"]
 
 
-def test_an_interrupted_run_resumed_twice_records_both(whole, tmp_path, monkeypatch):
-    interrupted("rge-efr", tmp_path, monkeypatch, after=200)
-    interrupted("rge-efr", tmp_path, monkeypatch, after=150, resume=True)  # counts the rollouts after the first stop
+def test_an_interrupted_run_resumed_twice_records_both(whole, tmp_path, interrupt):
+    interrupt(lambda: run("rge-efr", tmp_path), after=200)
+    interrupt(lambda: run("rge-efr", tmp_path, resume=True), after=150)  # counts the rollouts after the first stop
     record = run("rge-efr", tmp_path, resume=True)
     assert len(record["resumed_at"]) == 2 and record["resumed_at"][0] < record["resumed_at"][1]
     assert record["history_sha256"] == whole["rge-efr"]["history_sha256"]
 
 
 @pytest.mark.parametrize(("change", "named"), [({"seed": 1}, "seed"), ({"noise": 0.1}, "config.noise")])
-def test_a_checkpoint_of_another_run_is_refused_naming_what_differs(tmp_path, monkeypatch, change, named):
-    interrupted("rge-efr", tmp_path, monkeypatch, after=250)
+def test_a_checkpoint_of_another_run_is_refused_naming_what_differs(tmp_path, interrupt, change, named):
+    interrupt(lambda: run("rge-efr", tmp_path), after=250)
     before = (tmp_path / CHECKPOINT_RECORD).read_bytes()
     with pytest.raises(ResumeError, match=f"started with another {named} than this command's"):
         run("rge-efr", tmp_path, resume=True, **change)
     assert (tmp_path / CHECKPOINT_RECORD).read_bytes() == before  # nothing recorded is lost
 
 
-def test_a_damaged_checkpoint_is_a_clear_error(tmp_path, monkeypatch):
-    interrupted("rge-efr", tmp_path, monkeypatch, after=250)
+def test_a_damaged_checkpoint_is_a_clear_error(tmp_path, interrupt):
+    interrupt(lambda: run("rge-efr", tmp_path), after=250)
     (history,) = tmp_path.glob("checkpoint-*.npz")
     history.write_bytes(history.read_bytes()[:-100])
     with pytest.raises(RunFormatError, match=history.name):
         run("rge-efr", tmp_path, resume=True)
 
 
-def test_a_kept_bootstrap_model_of_another_run_is_refused(whole, tmp_path, monkeypatch):
-    interrupted("rge-online", tmp_path, monkeypatch, after=250)
+def test_a_kept_bootstrap_model_of_another_run_is_refused(whole, tmp_path, interrupt):
+    interrupt(lambda: run("rge-online", tmp_path), after=250)
     other = tmp_path / "other"
     run("rge-online", other, seed=1, checkpoint_every=0)
     (tmp_path / "vae.npz").write_bytes((other / "vae.npz").read_bytes())
