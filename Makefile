@@ -103,8 +103,11 @@ $(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
 # beta-VAE training: the two trainings first, since the beta-VAE's chain is the build's longest, and one worker
 # here, so that the beta-VAE keeps a core of its own (the two cores share much of their throughput).
 $(D)/%/model-free.done: campaigns/$(PROFILE)/%.toml | $(STAMP) $(D)/models/vae.npz
-	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers 1 --model-free-only
+	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers $(MODEL_FREE_WORKERS) --model-free-only
 	touch $@
+MODEL_FREE_WORKERS := 1
+# the beyond campaign's model-free runs (Online and Continual, hours of them) are its own critical path: all workers
+$(D)/beyond/model-free.done: MODEL_FREE_WORKERS := $(WORKERS)
 $(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS) $(D)/%/model-free.done FORCE
 	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers $(WORKERS)
 FORCE:

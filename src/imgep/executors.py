@@ -4,8 +4,8 @@ A run counts as finished when its record says ``complete``, its history matches 
 length, and the record's algorithm, seed, config and model fingerprint are the ones the spec asks for now.  A run
 that fails any of these is reported and re-run from its seed (resumed from its checkpoint, when an interrupted run
 of the same task left one), so a corrupt run never reaches the statistics, and a run made with an older model or
-other settings is not mistaken for the current one.  Every run fixes its torch
-thread count (the spec's ``threads``), which keeps its floats identical whichever executor computed it.
+other settings is not mistaken for the current one.  Every run fixes its torch thread count (the spec's
+``threads``), which keeps its floats identical whichever executor computed it.
 """
 
 from __future__ import annotations

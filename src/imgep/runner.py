@@ -176,15 +176,11 @@ class _Checkpoints:
         if getattr(space, "model", None) is None:
             return None
         models = getattr(space, "models", None)
-        if models is None:
-            if MODEL_FILE not in self.kept:
-                save_vae(self.out / MODEL_FILE, space.model)
-                self.kept.add(MODEL_FILE)
-            return MODEL_FILE
-        (self.out / MODELS_FOLDER).mkdir(exist_ok=True)
-        for episode, model in models.items():
-            name = f"{MODELS_FOLDER}/{snapshot_name(episode)}"
-            if name not in self.kept:
-                save_vae(self.out / name, model)
-                self.kept.add(name)
-        return f"{MODELS_FOLDER}/{snapshot_name(max(models))}"
+        files = {MODEL_FILE: space.model} if models is None else {
+            f"{MODELS_FOLDER}/{snapshot_name(episode)}": model for episode, model in models.items()}  # fmt: skip
+        if models is not None:
+            (self.out / MODELS_FOLDER).mkdir(exist_ok=True)
+        for name in files.keys() - self.kept:
+            save_vae(self.out / name, files[name])
+        self.kept |= files.keys()
+        return MODEL_FILE if models is None else f"{MODELS_FOLDER}/{snapshot_name(max(models))}"

@@ -196,7 +196,7 @@ def load_kept_models(folder: Path) -> dict[int, object]:
 
     folder = Path(folder)
     kept = {int(p.stem.split("-")[1]): load_vae(p) for p in sorted((folder / MODELS_FOLDER).glob("episode-*.npz"))}
-    if (folder / MODEL_FILE).exists():
-        model = load_vae(folder / MODEL_FILE)
+    model = load_vae(folder / MODEL_FILE) if (folder / MODEL_FILE).exists() else None
+    if model is not None and model.training.get("n_images") is not None:  # imported weights record no training
         kept.setdefault(int(model.training["n_images"]), model)
     return kept
