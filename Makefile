@@ -75,10 +75,13 @@ lock:
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) tools/lock.py
 
-# the main job: sets up the environment first, then builds with JOBS parallel steps (the models, the longest
-# chain, are listed first among the report's prerequisites so that make starts them first)
+# the main job: sets up the environment first, then builds with JOBS parallel steps. The models, the longest chain,
+# are listed first among the report's prerequisites so that make starts them first; that holds only once their
+# dataset exists (while a prerequisite's own prerequisites run, make -j moves on down the list and fills the job
+# slots with the robot notebooks), hence the dataset (about a second) on its own first.
 figures: $(STAMP)
 	@$(PY) -m imgep.buildtimes start $(D)/build-times.jsonl
+	@$(MAKE) --no-print-directory $(DATASET)
 	@$(MAKE) --no-print-directory -j$(JOBS) build-figures
 	@$(PY) -m imgep.buildtimes critical-path $(D)/build-times.jsonl
 build-figures: $(REPORT)

@@ -27,6 +27,7 @@ from imgep.formats.robotlog import (
     RunWriter,
     TornTailWarning,
     archive_run,
+    read_events,
     read_run,
 )
 
@@ -103,6 +104,19 @@ def test_round_trip(tmp_path):
     assert log.records[6] == {"episode": 6, "joints": [1.5, -2.25], "temp": 41.5} and log.images(6) == {}
     assert [(e["kind"], e.get("reason")) for e in log.events()] == [("calibrated", None), ("stop", "done")]
     assert log.events()[0]["arena_px"] == [88.0, 72.5] and log.events()[0]["t"].endswith("+00:00")
+    assert read_events(folder) == log.events()
+
+
+def test_read_events_needs_a_log_but_not_its_episodes(tmp_path, run):
+    with RunWriter.resume(run)[0] as w:
+        w.event("stop", reason="done")
+    (run / EPISODES).write_bytes(b"not json\n" + (run / EPISODES).read_bytes())  # read_run would refuse it
+    assert [e["kind"] for e in read_events(run)] == ["resumed", "stop"]
+    with pytest.raises(LogError, match="no such robot log folder"):
+        read_events(tmp_path / "absent")
+    (run / MANIFEST).unlink()
+    with pytest.raises(LogError, match=MANIFEST):
+        read_events(run)
 
 
 def test_column(run):

@@ -241,11 +241,7 @@ class RunLog:
 
     def events(self) -> list[dict]:
         """The events, oldest first; a torn last line is dropped with a warning."""
-        path = self.folder / EVENTS
-        lines = _read_jsonl(path, archived=False)
-        if lines.torn:
-            warnings.warn(f"{path}: dropped a torn last event ({lines.torn})", TornTailWarning, stacklevel=2)
-        return lines.objects
+        return _events(self.folder / EVENTS)
 
     def column(self, path: str) -> np.ndarray:
         """The value at dotted ``path`` (e.g. ``"outcome.ball.px"``) of every record, stacked; a missing or None
@@ -332,6 +328,23 @@ def _read(folder: Path, check_images: bool) -> tuple[RunLog, _Lines]:
 def read_run(folder: Path | str, *, check_images: bool = False) -> RunLog:
     """Read a robot log (live or archived); ``check_images`` verifies every image's crc32 as well."""
     return _read(Path(folder), check_images)[0]
+
+
+def read_events(folder: Path | str) -> list[dict]:
+    """The events of the robot log in ``folder``, oldest first, without parsing its episodes (``read_run`` takes
+    about a second per 5,000 of them); a torn last event is dropped with a warning."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise LogError(f"{folder}: no such robot log folder")
+    _read_manifest(folder / MANIFEST)
+    return _events(folder / EVENTS)
+
+
+def _events(path: Path) -> list[dict]:
+    lines = _read_jsonl(path, archived=False)
+    if lines.torn:
+        warnings.warn(f"{path}: dropped a torn last event ({lines.torn})", TornTailWarning, stacklevel=3)
+    return lines.objects
 
 
 # --- writing ----------------------------------------------------------------------------------------------------
