@@ -39,6 +39,8 @@ RESULTS := $(foreach c,$(CAMPAIGNS),$(D)/$(c)/results.json)
 # BEYOND: the campaign of the conditions beyond the paper (the report's "Beyond the paper"), or empty; each
 # profile sets its default (the paper profile leaves it out of its time budget: `make figures BEYOND=beyond`)
 BEYOND ?= $(BEYOND_DEFAULT)
+BEYOND_RESULTS := $(foreach c,$(BEYOND),$(D)/$(c)/results.json)
+MODEL_FREE := $(foreach c,$(CAMPAIGNS) $(BEYOND),$(D)/$(c)/model-free.done)
 FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/fig5_coverage_$(c).json $(FIGURES)/fig7_sim_scatter_$(c).json) \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/stats/welch_$(c).csv) \
@@ -46,8 +48,10 @@ FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
     $(FIGURES)/fig9_beyond_$(c).json)
 # run a recipe's command timed into the build's log ($(D)/build-times.jsonl), for the critical path
 TIMED = $(PY) -m imgep.buildtimes record $(D)/build-times.jsonl $@ $^ $| --
-# run a notebook headlessly: $(call notebook,NOTEBOOK,EXECUTED-COPY-NAME,EXTRA-PARAMS)
-notebook = $(TIMED) $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
+# run a notebook headlessly: $(call notebook,NOTEBOOK,EXECUTED-COPY-NAME,EXTRA-PARAMS). On one torch thread:
+# notebooks run beside a campaign's workers, and torch's threads spin while they wait for a core (notebook 02 took
+# 94 s there with the default two, 16 s alone); one thread also makes its floats independent of the core count
+notebook = OMP_NUM_THREADS=1 $(TIMED) $(IMGEP) notebook $(1) --param profile=$(PROFILE) --param data=$(D) --param figures=$(FIGURES) $(3) \
   --out $(FIGURES)/notebooks/$(2).ipynb
 
 .PHONY: FORCE help setup lock figures build-figures test lint bench clean-results
@@ -75,13 +79,14 @@ lock:
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) tools/lock.py
 
-# the main job: sets up the environment first, then builds with JOBS parallel steps. The models, the longest chain,
-# are listed first among the report's prerequisites so that make starts them first; that holds only once their
-# dataset exists (while a prerequisite's own prerequisites run, make -j moves on down the list and fills the job
-# slots with the robot notebooks), hence the dataset (about a second) on its own first.
+# the main job: sets up the environment first, then builds with JOBS parallel steps in two phases. First the
+# trainings, the longest chain (and with MODEL_FREE_FIRST the runs that need no model, beside the beta-VAE); then
+# the rest, the campaigns first and the notebooks beside them. One phase would start the notebooks first: make -j
+# fills a free job slot with the next target down its list whose prerequisites are ready, and passes over one
+# still waiting for them (a campaign waits for the second model), coming back to it only at the end of the list.
 figures: $(STAMP)
 	@$(PY) -m imgep.buildtimes start $(D)/build-times.jsonl
-	@$(MAKE) --no-print-directory $(DATASET)
+	@$(MAKE) --no-print-directory -j$(JOBS) $(MODELS) $(if $(MODEL_FREE_FIRST),$(MODEL_FREE))
 	@$(MAKE) --no-print-directory -j$(JOBS) build-figures
 	@$(PY) -m imgep.buildtimes critical-path $(D)/build-times.jsonl
 build-figures: $(REPORT)
@@ -92,26 +97,30 @@ $(DATASET): $(PROFILE_FILE) | $(STAMP)
 
 # One torch thread per training, whatever -j says: the weights depend on the thread count. The dataset's last
 # VALIDATION_N images are never trained on: each epoch records the held-out loss on them, and the VAE keeps, of
-# VAE_CANDIDATES trainings (seeds 0, 1, ...), the one with the lowest held-out loss (images only, never positions).
+# VAE_CANDIDATES trainings (seeds 0, 1, ...), the one with the lowest held-out loss after VAE_SELECT_EPOCH epochs
+# (default: all of them), and finishes only that one (images only, never positions).
 $(D)/models/vae.npz: $(DATASET) $(PROFILE_FILE)
 	$(TIMED) $(IMGEP) train-vae --data $< --preset vae --epochs $(VAE_EPOCHS) --threads 1 --seed 0 \
-	  --validation $(VALIDATION_N) --candidates $(VAE_CANDIDATES) --out $@ --overwrite --no-progress
+	  --validation $(VALIDATION_N) --candidates $(VAE_CANDIDATES) $(if $(VAE_SELECT_EPOCH),--select-epoch $(VAE_SELECT_EPOCH)) \
+	  --out $@ --overwrite --no-progress
 $(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
 	$(TIMED) $(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 \
 	  --validation $(VALIDATION_N) --out $@ --overwrite --no-progress
 
 # A campaign checks every run on each build (FORCE) and re-runs the missing, corrupt or stale ones; campaign.json
 # is rewritten only when what it lists changes, so a re-run that restores identical data rebuilds nothing after it.
-# The runs that need no trained model (RPE, EFR, Online) start once the VAE is trained, beside the longer
-# beta-VAE training: the two trainings first, since the beta-VAE's chain is the build's longest, and one worker
-# here, so that the beta-VAE keeps a core of its own (the two cores share much of their throughput).
+# With MODEL_FREE_FIRST (the default), the runs that need no trained model (RPE, EFR, Online) start once the VAE
+# is trained, beside the longer beta-VAE training: the two trainings first, since the beta-VAE's chain is the
+# build's longest, and one worker, so that the beta-VAE keeps a core of its own. A profile whose two trainings end
+# together leaves it empty: each campaign then runs all its runs at once, on every worker, beside the notebooks.
+MODEL_FREE_FIRST ?= yes
 $(D)/%/model-free.done: campaigns/$(PROFILE)/%.toml | $(STAMP) $(D)/models/vae.npz
 	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers $(MODEL_FREE_WORKERS) --model-free-only
 	touch $@
 MODEL_FREE_WORKERS := 1
 # the beyond campaign's model-free runs (Online and Continual, hours of them) are its own critical path: all workers
 $(D)/beyond/model-free.done: MODEL_FREE_WORKERS := $(WORKERS)
-$(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS) $(D)/%/model-free.done FORCE
+$(D)/%/campaign.json: campaigns/$(PROFILE)/%.toml $(MODELS) $(if $(MODEL_FREE_FIRST),$(D)/%/model-free.done) FORCE
 	$(TIMED) $(IMGEP) campaign $< --root $(@D) --workers $(WORKERS)
 FORCE:
 $(D)/%/results.json: $(D)/%/campaign.json
@@ -144,7 +153,7 @@ $(FIGURES)/fig7_robot_scatter.json: notebooks/07_figure7_robot_scatter.ipynb $(R
 $(FIGURES)/fig8_robot_goal_space.json: notebooks/08_robot_goal_space.ipynb $(ROBOT_MODEL) $(ROBOT_LOG_FILES) | $(STAMP)
 	$(call notebook,$<,08_robot_goal_space,--param robot_logs=$(ROBOT_LOGS))
 
-$(REPORT): $(CLAIMS) $(MODELS) $(FIGS) $(ROBOT_FIGS)
+$(REPORT): $(CLAIMS) $(MODELS) $(RESULTS) $(BEYOND_RESULTS) $(FIGS) $(ROBOT_FIGS)
 	$(TIMED) $(IMGEP) report --claims $(CLAIMS) $(foreach c,$(CAMPAIGNS),--campaign $(D)/$(c)/results.json \
 	  $(FIGURES)/stats/welch_$(c).csv) $(foreach c,$(BEYOND),--beyond $(D)/$(c)/results.json \
 	  $(FIGURES)/stats/welch_$(c).csv) --figures $(FIGURES) --out $@

@@ -44,3 +44,28 @@ def test_a_search_scores_each_training_resumes_and_prints_its_table(tmp_path, mo
     assert f"| vae epochs=2 batch_size=32 init=pytorch-2018 | {rows[-1]['capability'].lower()} | 3 | 1 | 2 |" in table
     tool.main(argv)  # complete already: nothing is trained again
     assert len(out.read_text().splitlines()) == 2
+
+
+def test_the_selection_table_keeps_what_the_build_would():
+    def row(seed, epoch, loss, distractor, complete=False):
+        verified = {"ball_redrawn": 0.99, "distractor_redrawn": distractor, "ball_r2": 0.9, "distractor_r2": 0.8,
+                    "check": [] if distractor > 0.9 else ["distractor"]}  # fmt: skip
+        key = {"recipe": "r", "seed": seed, "threads": 1, "pin": "", "epoch": epoch, "validation": {"loss": loss}}
+        return {**key, **verified, **({"complete": True} if complete else {})}
+
+    rows = [
+        row(0, 10, 440.0, 0.0),
+        row(0, 20, 420.0, 0.0, True),
+        row(1, 10, 190.0, 0.9),
+        row(1, 20, 150.0, 0.95, True),
+        row(2, 10, 190.0, 0.5),
+        row(2, 20, 160.0, 0.97, True),
+        row(3, 10, 200.0, 0.7),
+    ]  # seed 3 never finished
+    lines = load_tool().selection_table(rows, 2, select_epoch=10).splitlines()[2:]
+    assert [line.split(" | ")[3:6] for line in lines] == [
+        ["0-1 (epoch 10)", "440.0 / 190.0", "1"],
+        ["1-2 (epoch 10)", "190.0 / 190.0", "1"],
+    ]  # a tie: the first
+    assert all(line.endswith("| 95.0 | 0.90 | 0.80 | passes |") for line in lines)  # the kept seed 1 at its epoch 20
+    assert "2-3" not in load_tool().selection_table(rows, 2)

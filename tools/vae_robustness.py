@@ -11,7 +11,9 @@ R² from all latents, the per-latent KL and ``goal_space_check``.  One JSON line
 a training already complete there is not run again, so an interrupted search resumes.  Trainings run as
 subprocesses, as many at once as ``--jobs`` cores allow (a training with 2 threads takes 2).  ``--pin`` pins torch's
 kernels for the subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind.  ``--table`` prints the
-markdown table of ``--out`` and exits.
+markdown table of ``--out`` and exits; ``--selection K`` prints instead what the build's rule (``imgep train-vae
+--candidates K --select-epoch E``) keeps from the trainings there: for each first seed s, the candidate of seeds s to
+s+K-1 with the lowest held-out loss at epoch E, and how that model verifies at its last scored epoch.
 """
 
 from __future__ import annotations
@@ -45,6 +47,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--pin", choices=("default", "avx2", "avx512", "none"), help="IMGEP_PIN_NUMERICS for trainings")
     p.add_argument("--table", action="store_true", help="print the table of --out and exit")
     p.add_argument("--final", action="store_true", help="with --table: one row per training, its last scored epoch")
+    p.add_argument("--selection", type=int, metavar="K", help="print the table of the build's choice among K seeds")
+    p.add_argument("--select-epoch", type=int, help="with --selection: the epoch compared (default: the last)")
     p.add_argument("--one", nargs=2, type=int, metavar=("SEED", "THREADS"), help=argparse.SUPPRESS)
     return p.parse_args(argv)
 
@@ -198,12 +202,46 @@ def table(rows: list[dict], *, final: bool = False) -> str:
     return "\n".join(lines)
 
 
+def selection_table(rows: list[dict], candidates: int, select_epoch: int | None = None) -> str:
+    """Markdown: for each recipe, pin, threads and first seed s whose K = ``candidates`` trainings s..s+K-1 are all
+    complete, the one the build keeps (the lowest held-out loss at ``select_epoch``, default the last; the first seed
+    on a tie, as ``imgep.vae.train_vae_selected``) and its verification at its last scored epoch."""
+    by_key = {}
+    for r in rows:
+        by_key.setdefault(_key(r), {})[r["epoch"]] = r
+    complete = {k: v for k, v in by_key.items() if any(r.get("complete") for r in v.values())}
+    lines = ["| recipe | torch kernels | threads | seeds | held-out loss at the compared epoch | kept | ball % |"
+             " distractor % | ball R² | distractor R² | check |", "|---" * 11 + "|"]  # fmt: skip
+    for key in sorted(complete, key=lambda k: (k[0], k[3], k[2], k[1])):
+        recipe, seed, threads, pin = key
+        group = [complete.get((recipe, s, threads, pin)) for s in range(seed, seed + candidates)]
+        if any(g is None for g in group):
+            continue
+        epoch = select_epoch or max(group[0])
+        if any(epoch not in g for g in group):
+            continue
+        losses = [g[epoch]["validation"]["loss"] for g in group]
+        kept = group[int(np.argmin(losses))]
+        final = kept[max(kept)]
+        kernels = final.get("capability", pin or "avx2").lower()
+        lines.append(
+            f"| {recipe} | {kernels} | {threads} | {seed}-{seed + candidates - 1} (epoch {epoch}) | "
+            f"{' / '.join(f'{v:.1f}' for v in losses)} | {final['seed']} | {100 * final['ball_redrawn']:.1f} | "
+            f"{100 * final['distractor_redrawn']:.1f} | {final['ball_r2']:.2f} | {final['distractor_r2']:.2f} | "
+            f"{'passes' if not final['check'] else 'fails'} |"
+        )
+    return "\n".join(lines)
+
+
 def _key(row: dict) -> tuple:
     return row["recipe"], row["seed"], row["threads"], row["pin"]
 
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
+    if args.selection:
+        print(selection_table(read_rows(args.out), args.selection, args.select_epoch))
+        return
     if args.table:
         print(table(read_rows(args.out), final=args.final))
         return

@@ -5,6 +5,7 @@ DATASET_N := 288
 VALIDATION_N := 32
 VAE_EPOCHS := 2
 VAE_CANDIDATES := 2
+VAE_SELECT_EPOCH := 1
 BETAVAE_EPOCHS := 2
 CAMPAIGNS := sim
 # the conditions beyond the paper (campaigns/tiny/beyond.toml): exercised by the tests
