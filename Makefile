@@ -40,7 +40,6 @@ RESULTS := $(foreach c,$(CAMPAIGNS),$(D)/$(c)/results.json)
 # profile sets its default (the paper profile leaves it out of its time budget: `make figures BEYOND=beyond`)
 BEYOND ?= $(BEYOND_DEFAULT)
 BEYOND_RESULTS := $(foreach c,$(BEYOND),$(D)/$(c)/results.json)
-MODEL_FREE := $(foreach c,$(CAMPAIGNS) $(BEYOND),$(D)/$(c)/model-free.done)
 FIGS := $(FIGURES)/fig1_environment.json $(FIGURES)/fig2_goal_space.json \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/fig5_coverage_$(c).json $(FIGURES)/fig7_sim_scatter_$(c).json) \
   $(foreach c,$(CAMPAIGNS),$(FIGURES)/stats/welch_$(c).csv) \
@@ -79,14 +78,15 @@ lock:
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) tools/lock.py
 
-# the main job: sets up the environment first, then builds with JOBS parallel steps in two phases. First the
-# trainings, the longest chain (and with MODEL_FREE_FIRST the runs that need no model, beside the beta-VAE); then
-# the rest, the campaigns first and the notebooks beside them. One phase would start the notebooks first: make -j
-# fills a free job slot with the next target down its list whose prerequisites are ready, and passes over one
-# still waiting for them (a campaign waits for the second model), coming back to it only at the end of the list.
+# the main job: sets up the environment first, then builds with JOBS parallel steps, the trainings (the longest
+# chain) first. make -j fills a free job slot with the next target down its list whose prerequisites are ready and
+# passes over one still waiting for them until the end of the list, so a first step builds what the trainings wait
+# for: their dataset, or (without MODEL_FREE_FIRST) the trainings themselves, so that each campaign, which waits
+# for both models, is not passed over for every notebook. The paper profile needs no more: its model-free runs
+# start when the VAE ends, and a step ending with the trainings would leave a core idle behind its last one.
 figures: $(STAMP)
 	@$(PY) -m imgep.buildtimes start $(D)/build-times.jsonl
-	@$(MAKE) --no-print-directory -j$(JOBS) $(MODELS) $(if $(MODEL_FREE_FIRST),$(MODEL_FREE))
+	@$(MAKE) --no-print-directory -j$(JOBS) $(if $(MODEL_FREE_FIRST),$(DATASET),$(MODELS))
 	@$(MAKE) --no-print-directory -j$(JOBS) build-figures
 	@$(PY) -m imgep.buildtimes critical-path $(D)/build-times.jsonl
 build-figures: $(REPORT)

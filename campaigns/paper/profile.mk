@@ -6,7 +6,7 @@ VALIDATION_N := 1000
 VAE_EPOCHS := 20
 VAE_CANDIDATES := 2
 # compared at the end of the KL warm-up (10 epochs of 10,000 images): in the README's robustness table the choice there
-# is the one at epoch 20 for every pair of consecutive seeds, and the build trains 30 epochs instead of 40
+# keeps a passing model for every pair of consecutive seeds, as at epoch 20, and the build trains 30 epochs, not 40
 VAE_SELECT_EPOCH := 10
 BETAVAE_EPOCHS := 40
 CAMPAIGNS := sim sim-rbf
