@@ -187,7 +187,7 @@ def table(rows: list[dict], *, final: bool = False) -> str:
     for r in rows:
         if final and last[_key(r)] is not r:
             continue
-        val, kernels = r.get("validation") or {}, r.get("capability", r["pin"] or "avx2").lower()
+        val, kernels = r.get("validation") or {}, _kernels(r)
         epoch = f"{r['epoch']}" if r.get("complete") or not final else f"{r['epoch']} (stopped)"
         line = (f"| {r['recipe']} | {kernels} | {r['seed']} | {r['threads']} | {epoch} | "
                 f"{100 * r['ball_redrawn']:.1f} | {100 * r['distractor_redrawn']:.1f} |")  # fmt: skip
@@ -196,7 +196,7 @@ def table(rows: list[dict], *, final: bool = False) -> str:
             line += " " + " / ".join(f"{100 * q['distractor_redrawn']:.0f}" for q in same) + " |"
         lines.append(
             f"{line} {r['ball_r2']:.2f} | {r['distractor_r2']:.2f} | {val.get('loss', float('nan')):.1f} | "
-            f"{' '.join(f'{v:.1f}' for v in r['kl_per_latent'])} | {'passes' if not r['check'] else 'fails'} | "
+            f"{' '.join(f'{v:.1f}' for v in r['kl_per_latent'])} | {_verdict(r)} | "
             f"{r['wall_seconds'] / 60:.0f} |"
         )
     return "\n".join(lines)
@@ -206,10 +206,10 @@ def selection_table(rows: list[dict], candidates: int, select_epoch: int | None 
     """Markdown: for each recipe, pin, threads and first seed s whose K = ``candidates`` trainings s..s+K-1 are all
     complete, the one the build keeps (the lowest held-out loss at ``select_epoch``, default the last; the first seed
     on a tie, as ``imgep.vae.train_vae_selected``) and its verification at its last scored epoch."""
-    by_key = {}
+    done, complete = done_keys(rows), {}
     for r in rows:
-        by_key.setdefault(_key(r), {})[r["epoch"]] = r
-    complete = {k: v for k, v in by_key.items() if any(r.get("complete") for r in v.values())}
+        if _key(r) in done:
+            complete.setdefault(_key(r), {})[r["epoch"]] = r
     lines = ["| recipe | torch kernels | threads | seeds | held-out loss at the compared epoch | kept | ball % |"
              " distractor % | ball R² | distractor R² | check |", "|---" * 11 + "|"]  # fmt: skip
     for key in sorted(complete, key=lambda k: (k[0], k[3], k[2], k[1])):
@@ -223,18 +223,26 @@ def selection_table(rows: list[dict], candidates: int, select_epoch: int | None 
         losses = [g[epoch]["validation"]["loss"] for g in group]
         kept = group[int(np.argmin(losses))]
         final = kept[max(kept)]
-        kernels = final.get("capability", pin or "avx2").lower()
         lines.append(
-            f"| {recipe} | {kernels} | {threads} | {seed}-{seed + candidates - 1} (epoch {epoch}) | "
+            f"| {recipe} | {_kernels(final)} | {threads} | {seed}-{seed + candidates - 1} (epoch {epoch}) | "
             f"{' / '.join(f'{v:.1f}' for v in losses)} | {final['seed']} | {100 * final['ball_redrawn']:.1f} | "
             f"{100 * final['distractor_redrawn']:.1f} | {final['ball_r2']:.2f} | {final['distractor_r2']:.2f} | "
-            f"{'passes' if not final['check'] else 'fails'} |"
+            f"{_verdict(final)} |"
         )
     return "\n".join(lines)
 
 
 def _key(row: dict) -> tuple:
     return row["recipe"], row["seed"], row["threads"], row["pin"]
+
+
+def _kernels(row: dict) -> str:
+    """The torch kernels a row trained on (rows recorded before the capability was kept name the pin)."""
+    return row.get("capability", row["pin"] or "avx2").lower()
+
+
+def _verdict(row: dict) -> str:
+    return "passes" if not row["check"] else "fails"
 
 
 def main(argv: list[str] | None = None) -> None:

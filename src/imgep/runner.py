@@ -176,11 +176,13 @@ class _Checkpoints:
         if getattr(space, "model", None) is None:
             return None
         models = getattr(space, "models", None)
-        files = {MODEL_FILE: space.model} if models is None else {
-            f"{MODELS_FOLDER}/{snapshot_name(episode)}": model for episode, model in models.items()}  # fmt: skip
-        if models is not None:
+        if models is None:
+            files = {MODEL_FILE: space.model}
+        else:
             (self.out / MODELS_FOLDER).mkdir(exist_ok=True)
-        for name in files.keys() - self.kept:
-            save_vae(self.out / name, files[name])
-        self.kept |= files.keys()
-        return MODEL_FILE if models is None else f"{MODELS_FOLDER}/{snapshot_name(max(models))}"
+            files = {f"{MODELS_FOLDER}/{snapshot_name(episode)}": model for episode, model in sorted(models.items())}
+        for name in files:
+            if name not in self.kept:
+                save_vae(self.out / name, files[name])
+                self.kept.add(name)
+        return list(files)[-1]
