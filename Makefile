@@ -98,14 +98,16 @@ $(DATASET): $(PROFILE_FILE) | $(STAMP)
 # One torch thread per training, whatever -j says: the weights depend on the thread count. The dataset's last
 # VALIDATION_N images are never trained on: each epoch records the held-out loss on them, and the VAE keeps, of
 # VAE_CANDIDATES trainings (seeds 0, 1, ...), the one with the lowest held-out loss after VAE_SELECT_EPOCH epochs
-# (default: all of them), and finishes only that one (images only, never positions).
+# (default: all of them), and finishes only that one (images only, never positions). An interrupted training goes
+# on from the state it keeps in MODEL.training/ every epoch (the same model as an uninterrupted one).
+resume_training = $(if $(wildcard $@.training),--resume)
 $(D)/models/vae.npz: $(DATASET) $(PROFILE_FILE)
 	$(TIMED) $(IMGEP) train-vae --data $< --preset vae --epochs $(VAE_EPOCHS) --threads 1 --seed 0 \
 	  --validation $(VALIDATION_N) --candidates $(VAE_CANDIDATES) $(if $(VAE_SELECT_EPOCH),--select-epoch $(VAE_SELECT_EPOCH)) \
-	  --out $@ --overwrite --no-progress
+	  --out $@ --overwrite $(resume_training) --no-progress
 $(D)/models/betavae.npz: $(DATASET) $(PROFILE_FILE)
 	$(TIMED) $(IMGEP) train-vae --data $< --preset betavae --epochs $(BETAVAE_EPOCHS) --threads 1 --seed 0 \
-	  --validation $(VALIDATION_N) --out $@ --overwrite --no-progress
+	  --validation $(VALIDATION_N) --out $@ --overwrite $(resume_training) --no-progress
 
 # A campaign checks every run on each build (FORCE) and re-runs the missing, corrupt or stale ones; campaign.json
 # is rewritten only when what it lists changes, so a re-run that restores identical data rebuilds nothing after it.
@@ -201,7 +203,7 @@ $(R)/datasets/arena.npz: | $(STAMP)
 	$(ROBOT_TIMED) $(IMGEP) dataset --env ergojr-sim --n $(ROBOT_DATASET_N) --seed 0 --out $@ --overwrite
 $(R)/models/robot-vae.npz: $(R)/datasets/arena.npz
 	$(ROBOT_TIMED) $(IMGEP) train-vae --data $< --preset vae --architecture darlacnn --epochs $(ROBOT_VAE_EPOCHS) \
-	  --init pytorch --anneal-steps 1 --threads 1 --seed 0 --out $@ --overwrite --no-progress
+	  --init pytorch --anneal-steps 1 --threads 1 --seed 0 --out $@ --overwrite $(resume_training) --no-progress
 $(R)/runs/rpe-s%/done: | $(STAMP)
 	$(call capture,rpe)
 $(R)/runs/rge-efr-s%/done: | $(STAMP)

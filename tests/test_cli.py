@@ -285,6 +285,38 @@ def test_train_vae_holds_out_images_and_chooses_among_candidates_by_their_loss(t
         assert not out.exists()
 
 
+def test_train_vae_interrupted_resumes_to_the_uninterrupted_model(tmp_path):
+    from imgep.formats.model import load_vae
+
+    data, out, kept = tmp_path / "d.npz", tmp_path / "vae.npz", tmp_path / "vae.npz.training"
+    assert imgep("dataset", "--n", 128, "--seed", 1, "--out", data).returncode == 0
+    args = ["train-vae", "--data", data, "--latents", 4, "--epochs", 4, "--batch-size", 64, "--threads", 1,
+            "--validation", 32, "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args), "--out", out], stderr=subprocess.PIPE,
+                            text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not (kept / "seed-0.npz").exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=30)
+    assert proc.returncode == 130 and "no model was written; the same command with --resume continues" in stderr
+    assert not out.exists() and (kept / "seed-0.npz").exists()
+    again = imgep(*args, "--out", out)
+    assert again.returncode == 2 and "holds the state of an interrupted training: --resume goes on" in again.stderr
+    other = imgep(*args, "--lr", 5e-4, "--out", out, "--resume")
+    assert other.returncode == 2 and len(other.stderr.strip().splitlines()) == 1
+    assert "seed-0.npz: kept by another training (config.lr 0.001 there, 0.0005 now)" in other.stderr
+    resumed = imgep(*args, "--out", out, "--resume")
+    assert resumed.returncode == 0, resumed.stderr
+    assert not kept.exists()
+    whole = imgep(*args, "--out", tmp_path / "whole.npz", "--checkpoint-every", 0)
+    assert whole.returncode == 0 and not (tmp_path / "whole.npz.training").exists()
+    a, b = load_vae(out), load_vae(tmp_path / "whole.npz")
+    assert a.fingerprint == b.fingerprint and len(a.training["resumed_at"]) == 1
+    nothing = imgep(*args, "--out", tmp_path / "new.npz", "--resume")
+    assert nothing.returncode == 2 and "--resume: " in nothing.stderr and "no state of an interrupted" in nothing.stderr
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [

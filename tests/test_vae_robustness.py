@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -69,3 +70,38 @@ def test_the_selection_table_keeps_what_the_build_would():
     ]  # a tie: the first
     assert all(line.endswith("| 95.0 | 0.90 | 0.80 | passes |") for line in lines)  # the kept seed 1 at its epoch 20
     assert "2-3" not in load_tool().selection_table(rows, 2)
+
+
+def test_an_interrupted_training_goes_on_from_its_kept_state_to_the_same_rows(tmp_path, monkeypatch):
+    from imgep.cli import main
+    from imgep.vae import Training
+
+    tool = load_tool()
+    data = tmp_path / "d.npz"
+    assert main(["dataset", "--n", "80", "--seed", "0", "--out", str(data)]) == 0
+
+    def args(out):
+        return tool.parse_args(["--data", str(data), "--out", str(out), "--set", "epochs=3", "--set", "batch_size=32",
+                                "--train", "64", "--validation", "16", "--score-epochs", "3"])  # fmt: skip
+
+    tool.run_one(args(tmp_path / "whole.jsonl"), 3, 1)
+    run_epoch = Training.run_epoch
+
+    def interrupted(self):
+        if self.epoch == 2:
+            raise KeyboardInterrupt
+        return run_epoch(self)
+
+    out = tmp_path / "scores.jsonl"
+    with monkeypatch.context() as patch, pytest.raises(KeyboardInterrupt):
+        patch.setattr(Training, "run_epoch", interrupted)
+        tool.run_one(args(out), 3, 1)
+    assert not out.exists()
+    assert tool.state_folder(out, "vae epochs=3 batch_size=32", 3, 1, "").is_dir()
+    tool.run_one(args(out), 3, 1)
+    rows, whole = tool.read_rows(out), tool.read_rows(tmp_path / "whole.jsonl")
+    assert [r["epoch"] for r in rows] == [3] and rows[-1]["resumed_at"] == [2] and rows[-1]["complete"]
+    for row, other in zip(rows, whole, strict=True):
+        kept = {k: v for k, v in row.items() if k not in ("wall_seconds", "resumed_at")}
+        assert kept == {k: v for k, v in other.items() if k != "wall_seconds"}
+    assert not (tmp_path / "scores.jsonl.training").exists()

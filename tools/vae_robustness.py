@@ -8,7 +8,8 @@ the next ``--validation`` images (images only: the label-free signal a build sel
 verifies the goal space as notebook 02 does, on renders with known positions (1,000 held-out renders of seed 1,
 position read-outs fitted on 5,000 of seed 2): the share of images in which each object is redrawn, each position's
 R² from all latents, the per-latent KL and ``goal_space_check``.  One JSON line per scored epoch goes to ``--out``;
-a training already complete there is not run again, so an interrupted search resumes.  Trainings run as
+a training already complete there is not run again, and one interrupted goes on from the state it keeps every
+epoch (``<out>.training/``), so an interrupted search resumes to the same rows.  Trainings run as
 subprocesses, as many at once as ``--jobs`` cores allow (a training with 2 threads takes 2).  ``--pin`` pins torch's
 kernels for the subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind.  ``--table`` prints the
 markdown table of ``--out`` and exits; ``--selection K`` prints instead what the build's rule (``imgep train-vae
@@ -19,6 +20,7 @@ s+K-1 with the lowest held-out loss at epoch E, and how that model verifies at i
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
@@ -95,12 +97,14 @@ def score(model, held_out: dict, fit: dict) -> dict:
 
 
 def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
-    """Train one seed with ``threads`` threads; append a line per scored epoch to --out."""
+    """Train one seed with ``threads`` threads; append a line per scored epoch to --out. The training keeps its
+    state every epoch in ``state_folder``, and goes on from it when run again; the folder is removed at the end."""
     import dataclasses
 
     import torch
 
     from imgep.formats.dataset import load_dataset
+    from imgep.formats.training import TrainingCheckpoints
     from imgep.vae import Training
 
     config, name = recipe_config(args)
@@ -110,18 +114,22 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
     held_out, fit = verification_sets()
     epochs = sorted(set(args.score_epochs or [config.epochs]))
     config = dataclasses.replace(config, epochs=max(config.epochs, epochs[-1]))
+    pin = os.environ.get("IMGEP_PIN_NUMERICS", "")
+    written = {r["epoch"] for r in read_rows(args.out) if _key(r) == (name, seed, threads, pin)}
+    checkpoints = TrainingCheckpoints(state_folder(args.out, name, seed, threads, pin), 1, resume=True)
     training = Training(train, config, seed=seed, validation=validation if len(validation) else None)
-    while training.epoch < epochs[-1]:
-        stats = training.run_epoch()
-        if training.epoch in epochs:
+    checkpoints.restore(training)
+    while True:
+        if training.epoch in epochs and training.epoch not in written:  # a restored epoch may be unwritten yet
             row = {
-                "recipe": name, "seed": seed, "threads": threads, "epoch": training.epoch,
-                "pin": os.environ.get("IMGEP_PIN_NUMERICS", ""), "train_images": len(train),
-                "capability": torch.backends.cpu.get_cpu_capability(),
-                "train_loss": stats["loss"], "validation": stats.get("validation"),
+                "recipe": name, "seed": seed, "threads": threads, "epoch": training.epoch, "pin": pin,
+                "train_images": len(train), "capability": torch.backends.cpu.get_cpu_capability(),
+                "train_loss": training.history[-1]["loss"], "validation": training.history[-1].get("validation"),
                 "wall_seconds": time.perf_counter() - training.started,
                 **score(training.snapshot(), held_out, fit),
             }  # fmt: skip
+            if training.resumed_at:
+                row["resumed_at"] = training.resumed_at
             if training.epoch == epochs[-1]:
                 from imgep.numerics import numerics_platform
 
@@ -129,6 +137,21 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
                 row["complete"] = True
             with open(args.out, "a") as f:
                 f.write(json.dumps(row) + "\n")
+        if training.epoch >= epochs[-1]:
+            break
+        training.run_epoch()
+        checkpoints.save(training)
+    checkpoints.drop()
+    with contextlib.suppress(OSError):  # the search's state folder, once no training keeps a state there
+        checkpoints.folder.parent.rmdir()
+
+
+def state_folder(out: Path, recipe: str, seed: int, threads: int, pin: str) -> Path:
+    """Where one training of the search keeps its state: ``<out>.training/<hash of recipe, seed, threads, pin>``."""
+    import hashlib
+
+    digest = hashlib.sha256(json.dumps([recipe, seed, threads, pin]).encode()).hexdigest()[:16]
+    return out.with_name(out.name + ".training") / digest
 
 
 def read_rows(path: Path) -> list[dict]:

@@ -138,7 +138,20 @@ def build_parser() -> Parser:
     )
     tv.add_argument("--seed", type=int_arg, default=0)
     tv.add_argument("--out", type=Path, required=True, help="model file to write")
-    tv.add_argument("--overwrite", action="store_true")
+    tv.add_argument(
+        "--checkpoint-every",
+        type=non_negative_int,
+        default=1,
+        help="keep the training's state in OUT.training/ every N epochs, for --resume (0: never; default 1); "
+        "it is removed once the model is written",
+    )
+    tv.add_argument(
+        "--resume",
+        action="store_true",
+        help="go on from the state an interrupted training of these settings kept in OUT.training/ (--epochs may "
+        "be raised): the same model as an uninterrupted training",
+    )
+    tv.add_argument("--overwrite", action="store_true", help="replace --out; without --resume, discard OUT.training/")
     tv.add_argument("--no-progress", action="store_true")
 
     iw = sub.add_parser("import-weights", help="convert a PyTorch state dict of the 'cnn' VAE into a model file")
@@ -278,9 +291,12 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
             raise UsageError(f"--pin-numerics {exc}") from None
     from imgep.formats.dataset import DatasetFormatError, load_dataset
     from imgep.formats.model import save_vae
+    from imgep.formats.training import TrainingCheckpoints, checkpoint_folder
     from imgep.vae import PRESETS, train_vae, train_vae_selected
 
     refuse_existing(args.out, args.overwrite)
+    checkpoints = TrainingCheckpoints(checkpoint_folder(args.out), args.checkpoint_every, resume=args.resume)
+    _check_kept_state(args, checkpoints)
     try:
         data, _ = load_dataset(args.data)
     except DatasetFormatError as exc:
@@ -298,15 +314,33 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
     total = config.epochs + (args.candidates - 1) * select
     with epoch_bar(total, enabled=not args.no_progress) as progress:
         if args.candidates == 1:
-            model = train_vae(images, config, seed=args.seed, progress=progress, validation=validation)
+            model = train_vae(
+                images, config, seed=args.seed, progress=progress, validation=validation, checkpoints=checkpoints
+            )
         else:
             seeds = range(args.seed, args.seed + args.candidates)
             model = train_vae_selected(
-                images, config, seeds=seeds, validation=validation, select_epoch=select, progress=progress
-            )
+                images, config, seeds=seeds, validation=validation, select_epoch=select, progress=progress,
+                checkpoints=checkpoints,
+            )  # fmt: skip
     save_vae(args.out, model)
+    checkpoints.drop()
     _print_training(args, config, model)
     return 0
+
+
+def _check_kept_state(args: argparse.Namespace, checkpoints) -> None:
+    """--resume needs a kept state; without it, a kept state is discarded only with --overwrite."""
+    folder = checkpoints.folder
+    if args.resume and not folder.is_dir():
+        raise UsageError(f"--resume: {folder}: no state of an interrupted training to go on from")
+    if not args.resume and folder.exists():
+        if not args.overwrite:
+            raise UsageError(
+                f"--out {args.out}: {folder} holds the state of an interrupted training: --resume goes on from it, "
+                "--overwrite starts again"
+            )
+        checkpoints.drop()
 
 
 def _split_validation(images, args: argparse.Namespace, epochs: int):
@@ -487,10 +521,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: imgep {args.command}: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        resumable = args.command == "explore"
-        hint = "; the same command with --resume continues from its last checkpoint" if resumable else ""
-        print(f"error: interrupted; the run folder holds no complete run{hint}", file=sys.stderr)
+        print(f"error: interrupted; {_interrupted(args)}", file=sys.stderr)
         return 130
+
+
+def _interrupted(args: argparse.Namespace) -> str:
+    """What an interrupted command left, and how to go on."""
+    hint = "; the same command with --resume continues from its last checkpoint"
+    if args.command == "train-vae":
+        from imgep.formats.training import checkpoint_folder
+
+        return f"no model was written{hint if checkpoint_folder(args.out).is_dir() else ''}"
+    return f"the run folder holds no complete run{hint if args.command == 'explore' else ''}"
 
 
 if __name__ == "__main__":

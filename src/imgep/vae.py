@@ -32,6 +32,7 @@ import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import Protocol
 
 import numpy as np
 import torch
@@ -43,8 +44,8 @@ from imgep.diagnostics import bernoulli_nll, reconstruction_quality
 from imgep.fileio import fingerprint_images
 from imgep.numerics import numerics_platform
 
-__all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "ConvVAE", "TrainedVAE", "VAEConfig",
-           "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
+__all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "Checkpoints", "ConvVAE", "TrainedVAE",
+           "VAEConfig", "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
            "Training", "check_kind", "config_kind", "default_threads", "kl_divergence", "kl_schedule", "preset",
            "train_vae", "train_vae_selected", "validation_loss", "weights_fingerprint"]  # fmt: skip
 
@@ -548,6 +549,7 @@ def train_vae(
     kind: str | None = None,
     validation: np.ndarray | None = None,
     initial: TrainedVAE | None = None,
+    checkpoints: Checkpoints | None = None,
 ) -> TrainedVAE:
     """Train a VAE on uint8 images (N, 64, 64, 3); same images, config, seed and threads give identical weights
     on one numerics platform (``training["numerics"]`` names it: see ``imgep.numerics``, which can pin torch's).
@@ -561,13 +563,34 @@ def train_vae(
     ``progress`` receives one dict per epoch: epoch (1-based), epochs, loss, reconstruction (BCE per image), kl
     (per image, nats), kl_weight and capacity (the KL term's, at the epoch's last step), seconds (wall time), seed,
     and with ``validation`` the held-out ``validation`` dict.
+
+    ``checkpoints`` (``imgep.formats.training.TrainingCheckpoints``) keeps the training's state every few epochs and
+    goes on from the state it kept, if any: an interrupted training resumed gives the same model, bit for bit.
     """
     training = Training(images, config, seed=seed, validation=validation, initial=initial)
-    while training.epoch < config.epochs:
+    _train_until(training, config.epochs, progress, checkpoints)
+    return training.finish(kind)
+
+
+def _train_until(
+    training: Training,
+    epochs: int,
+    progress: Callable[[dict], None] | None,
+    checkpoints: Checkpoints | None,
+    keep_at: int | None = None,
+) -> None:
+    """Go on (a fresh training: from ``checkpoints``' saved state of it, if any) until ``epochs`` epochs are
+    trained, saving the state as ``checkpoints`` says and at epoch ``keep_at``; ``progress`` sees every epoch, the
+    restored ones first."""
+    if checkpoints is not None and training.epoch == 0 and checkpoints.restore(training) and progress is not None:
+        for stats in training.history:
+            progress(dict(stats))
+    while training.epoch < epochs:
         stats = training.run_epoch()
+        if checkpoints is not None:
+            checkpoints.save(training, force=training.epoch == keep_at)
         if progress is not None:
             progress(dict(stats))
-    return training.finish(kind)
 
 
 def train_vae_selected(
@@ -579,6 +602,7 @@ def train_vae_selected(
     select_epoch: int | None = None,
     progress: Callable[[dict], None] | None = None,
     kind: str | None = None,
+    checkpoints: Checkpoints | None = None,
 ) -> TrainedVAE:
     """Train one candidate per seed for ``select_epoch`` epochs (default: all of them), keep the one with the lowest
     held-out loss on ``validation`` (uint8 images never trained on; the first seed on a tie) and finish its training.
@@ -586,6 +610,7 @@ def train_vae_selected(
     The chosen model is bit for bit the one ``train_vae`` gives for its seed with the same validation images.  Its
     ``training["selection"]`` records the rule, every candidate's held-out loss and the chosen seed.  The selection
     reads images only, never the objects' positions (those are for verifying a goal space, not for choosing it).
+    With ``checkpoints`` each candidate keeps its state as in ``train_vae``, and at the selection's epoch.
     """
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
@@ -596,22 +621,16 @@ def train_vae_selected(
     if validation is None or len(validation) == 0:
         raise ValueError("validation: selecting among candidates needs at least one held-out image")
     candidates = []
-    for seed in seeds:
+    for seed in seeds:  # a candidate resumed may be the chosen one, already past the selection
         training = Training(images, config, seed=seed, validation=validation)
-        while training.epoch < select_epoch:
-            stats = training.run_epoch()
-            if progress is not None:
-                progress(dict(stats))
+        _train_until(training, select_epoch, progress, checkpoints, keep_at=select_epoch)
         candidates.append(training)
-    scores = [c.history[-1]["validation"]["loss"] for c in candidates]
+    scores = [c.history[select_epoch - 1]["validation"]["loss"] for c in candidates]
     chosen = candidates[int(np.argmin(scores))]
     for other in candidates:
         if other is not chosen:
             other.release()
-    while chosen.epoch < config.epochs:
-        stats = chosen.run_epoch()
-        if progress is not None:
-            progress(dict(stats))
+    _train_until(chosen, config.epochs, progress, checkpoints)
     model = chosen.finish(kind)
     model.training["selection"] = {
         "rule": "lowest held-out loss (the training objective on validation images, posterior-mean decoding)",
@@ -626,6 +645,16 @@ def train_vae_selected(
         "chosen_seed": chosen.seed,
     }  # fmt: skip
     return model
+
+
+class Checkpoints(Protocol):
+    """Where a training keeps its state to be resumed (``imgep.formats.training.TrainingCheckpoints``)."""
+
+    def restore(self, training: Training) -> bool:
+        """Put the state kept for this training into it; whether there was one."""
+
+    def save(self, training: Training, *, force: bool = False) -> None:
+        """Keep the training's state, when its epoch is due (always with ``force``)."""
 
 
 class Training:
@@ -669,6 +698,7 @@ class Training:
         self.data = torch.from_numpy(images)
         self.history: list[dict] = []
         self.step = 0
+        self.resumed_at: list[int] = []
 
     @property
     def epoch(self) -> int:
@@ -703,6 +733,69 @@ class Training:
                 stats["validation"] = validation_loss(self.net, self.validation, config, self.step)
         self.history.append(stats)
         return dict(stats)
+
+    @cached_property
+    def identity(self) -> dict:
+        """What a kept state must match to go on with this training (JSON-able): the configuration, seed and thread
+        count, the training and held-out images and the initial model, and the numerics key (the kernels)."""
+        with _training_settings(self.threads):
+            key = numerics_platform(torch=True)["key"]
+        return {
+            "config": self.config.to_dict(), "seed": self.seed, "threads": self.threads,
+            "images_sha256": fingerprint_images(self.images),
+            "validation_sha256": None if self.validation is None else fingerprint_images(self.validation),
+            "initial": self.initial, "numerics": key,
+        }  # fmt: skip
+
+    def state(self) -> tuple[dict[str, np.ndarray], dict]:
+        """The state to go on from: arrays (the weights ``net/<key>``, Adam's moments and step counts
+        ``adam/<parameter index>/<name>``, the generator's ``generator``) and a JSON-able record (``identity``, the
+        step, the history so far, the wall seconds trained, the epochs it was resumed at)."""
+        arrays = {f"net/{k}": v.detach().numpy().copy() for k, v in self.net.state_dict().items()}
+        for index, moments in self.optimiser.state_dict()["state"].items():
+            for name, value in moments.items():
+                arrays[f"adam/{index}/{name}"] = value.detach().numpy().copy()
+        arrays["generator"] = self.generator.get_state().numpy().copy()
+        record = {
+            "identity": self.identity, "step": self.step, "history": self.history,
+            "wall_seconds": time.perf_counter() - self.started, "resumed_at": self.resumed_at,
+        }  # fmt: skip
+        return arrays, json.loads(json.dumps(record))
+
+    def _state_layout(self) -> dict[str, tuple[np.dtype, tuple]]:
+        """The dtype and shape of every array of ``state()`` once a step is taken (Adam has no state before)."""
+        layout = {f"net/{k}": (np.dtype(np.float32), tuple(v.shape)) for k, v in self.net.state_dict().items()}
+        for index, param in enumerate(p for group in self.optimiser.param_groups for p in group["params"]):
+            for name in ("exp_avg", "exp_avg_sq"):
+                layout[f"adam/{index}/{name}"] = (np.dtype(np.float32), tuple(param.shape))
+            layout[f"adam/{index}/step"] = (np.dtype(np.float32), ())
+        layout["generator"] = (np.dtype(np.uint8), tuple(self.generator.get_state().shape))
+        return layout
+
+    def restore(self, arrays: dict[str, np.ndarray], record: dict) -> None:
+        """Go on from ``state()``'s arrays and record (of a training with this identity: the caller checks it).
+        Raises ValueError naming the first array missing, unexpected or of the wrong shape or type."""
+        expected = self._state_layout()
+        for key in sorted(set(expected) | set(arrays)):
+            if key not in arrays or key not in expected:
+                raise ValueError(f"{'no' if key not in arrays else 'an unexpected'} array {key}")
+            got = (arrays[key].dtype, arrays[key].shape)
+            if got != expected[key]:
+                raise ValueError(f"array {key}: {got[0]}{list(got[1])}, expected {expected[key][0]}"
+                                 f"{list(expected[key][1])}")  # fmt: skip
+        tensors = {k: torch.tensor(v) for k, v in arrays.items()}  # copies: an npz's arrays may be read-only
+        self.net.load_state_dict({k[4:]: v for k, v in tensors.items() if k.startswith("net/")})
+        optimiser = self.optimiser.state_dict()
+        optimiser["state"] = {}
+        for key, value in tensors.items():
+            if key.startswith("adam/"):
+                _, index, name = key.split("/")
+                optimiser["state"].setdefault(int(index), {})[name] = value
+        self.optimiser.load_state_dict(optimiser)
+        self.generator.set_state(tensors["generator"])
+        self.step, self.history = int(record["step"]), list(record["history"])
+        self.started = time.perf_counter() - float(record["wall_seconds"])
+        self.resumed_at = [*record["resumed_at"], self.epoch]
 
     def snapshot(self, kind: str | None = None) -> TrainedVAE:
         """The network as it stands, as a model (a copy: training may go on); its ``training`` is empty."""
@@ -748,6 +841,8 @@ class Training:
             model.training["validation_images"] = len(self.validation)
         if self.initial is not None:
             model.training["warm_start"] = self.initial
+        if self.resumed_at:
+            model.training["resumed_at"] = list(self.resumed_at)
         return model
 
 
