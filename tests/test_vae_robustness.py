@@ -79,6 +79,9 @@ def test_an_interrupted_training_goes_on_from_its_kept_state_to_the_same_rows(tm
     tool = load_tool()
     data = tmp_path / "d.npz"
     assert main(["dataset", "--n", "80", "--seed", "0", "--out", str(data)]) == 0
+    held_out, fit = tool.verification_sets()  # fewer renders to verify with: the rows are compared, not judged
+    monkeypatch.setattr(tool, "verification_sets", lambda: ({k: v[:200] for k, v in held_out.items()},
+                                                            {k: v[:600] for k, v in fit.items()}))  # fmt: skip
 
     def args(out):
         return tool.parse_args(["--data", str(data), "--out", str(out), "--set", "epochs=3", "--set", "batch_size=32",

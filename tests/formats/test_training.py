@@ -16,7 +16,7 @@ CONFIG = VAEConfig(latents=4, epochs=3, batch_size=32, threads=1, beta=4.0, capa
 @pytest.fixture(scope="module")
 def images():
     rng = np.random.default_rng(0)
-    return rng.integers(0, 256, (80, 64, 64, 3), dtype=np.uint8), rng.integers(0, 256, (16, 64, 64, 3), np.uint8)
+    return rng.integers(0, 256, (64, 64, 64, 3), dtype=np.uint8), rng.integers(0, 256, (16, 64, 64, 3), np.uint8)
 
 
 class Stop(Exception):
@@ -127,7 +127,7 @@ def test_the_state_of_another_training_is_refused_and_left_as_it_was(tmp_path, i
 def test_other_images_are_refused(tmp_path, images):
     checkpoints, _ = kept_state(tmp_path, images)
     with pytest.raises(TrainingCheckpointError, match="images_sha256"):
-        train_vae(images[0][:64], CONFIG, seed=0, checkpoints=checkpoints)
+        train_vae(images[0][:32], CONFIG, seed=0, checkpoints=checkpoints)
 
 
 @pytest.mark.parametrize(
