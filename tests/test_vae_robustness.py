@@ -72,6 +72,23 @@ def test_the_selection_table_keeps_what_the_build_would():
     assert "2-3" not in load_tool().selection_table(rows, 2)
 
 
+def test_the_latents_table_follows_each_training_epoch_by_epoch():
+    def row(epoch, kl, groups, separate):
+        return {"recipe": "b", "seed": 0, "threads": 1, "pin": "", "epoch": epoch, "wall_seconds": 120.0 * epoch,
+                "validation": {"reconstruction": 300.0 - epoch, "kl": sum(kl)}, "kl_per_latent": kl,
+                "latents": groups, "ball_redrawn": 0.99, "distractor_redrawn": 0.5, "ball_r2": 0.9,
+                "distractor_r2": 0.4, "check_separate": [] if separate else ["not separate"]}  # fmt: skip
+
+    rows = [row(20, [3.0, 3.0, 2.5, 2.5], {"ball": [0, 1], "distractor": [2, 3]}, True),
+            row(10, [4.0, 1.0, 0.5, 0.0], {"ball": [0, 1, 2], "distractor": []}, False)]  # fmt: skip
+    lines = load_tool().latents_table(rows).splitlines()[2:]
+    assert [line.split(" | ")[3:9] for line in lines] == [
+        ["10", "290.0", "5.5", "4.00 1.00 0.50 0.00", "3", "0"],
+        ["20", "280.0", "11.0", "3.00 3.00 2.50 2.50", "2", "2"],
+    ]
+    assert lines[0].endswith("| fails | 20 |") and lines[1].endswith("| passes | 40 |")
+
+
 def test_an_interrupted_training_goes_on_from_its_kept_state_to_the_same_rows(tmp_path, monkeypatch):
     from imgep.cli import main
     from imgep.vae import Training

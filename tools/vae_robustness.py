@@ -12,9 +12,10 @@ a training already complete there is not run again, and one interrupted goes on 
 epoch (``<out>.training/``), so an interrupted search resumes to the same rows.  Trainings run as
 subprocesses, as many at once as ``--jobs`` cores allow (a training with 2 threads takes 2).  ``--pin`` pins torch's
 kernels for the subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind.  ``--table`` prints the
-markdown table of ``--out`` and exits; ``--selection K`` prints instead what the build's rule (``imgep train-vae
---candidates K --select-epoch E``) keeps from the trainings there: for each first seed s, the candidate of seeds s to
-s+K-1 with the lowest held-out loss at epoch E, and how that model verifies at its last scored epoch.
+markdown table of ``--out`` and exits (``--latents``: how each training's per-latent KL and latent groups evolve);
+``--selection K`` prints instead what the build's rule (``imgep train-vae --candidates K --select-epoch E``)
+keeps from the trainings there: for each first seed s, the candidate of seeds s to s+K-1 with the lowest held-out
+loss at epoch E, and how that model verifies at its last scored epoch.
 """
 
 from __future__ import annotations
@@ -49,6 +50,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--pin", choices=("default", "avx2", "avx512", "none"), help="IMGEP_PIN_NUMERICS for trainings")
     p.add_argument("--table", action="store_true", help="print the table of --out and exit")
     p.add_argument("--final", action="store_true", help="with --table: one row per training, its last scored epoch")
+    p.add_argument("--latents", action="store_true", help="print the per-latent KL table of --out and exit")
     p.add_argument("--selection", type=int, metavar="K", help="print the table of the build's choice among K seeds")
     p.add_argument("--select-epoch", type=int, help="with --selection: the epoch compared (default: the last)")
     p.add_argument("--one", nargs=2, type=int, metavar=("SEED", "THREADS"), help=argparse.SUPPRESS)
@@ -225,6 +227,26 @@ def table(rows: list[dict], *, final: bool = False) -> str:
     return "\n".join(lines)
 
 
+def latents_table(rows: list[dict]) -> str:
+    """Markdown: how each training's code evolves, one row per scored epoch: the held-out reconstruction and KL,
+    the per-latent KL, which object each informative latent follows, and whether the objects are redrawn and carried
+    by separate latents (``goal_space_check(separate=True)``)."""
+    lines = ["| recipe | seed | threads | epoch | reconstruction | KL | per-latent KL (nats) | ball latents | "
+             "distractor latents | ball % | distractor % | ball R² | distractor R² | separate check | min |",
+             "|---" * 15 + "|"]  # fmt: skip
+    for r in sorted(rows, key=lambda r: (r["recipe"], r["pin"], r["threads"], r["seed"], r["epoch"])):
+        val, groups = r.get("validation") or {}, r.get("latents") or {}
+        cells = [
+            r["recipe"], r["seed"], r["threads"], r["epoch"], f"{val.get('reconstruction', float('nan')):.1f}",
+            f"{val.get('kl', float('nan')):.1f}", " ".join(f"{v:.2f}" for v in r["kl_per_latent"]),
+            len(groups.get("ball", [])), len(groups.get("distractor", [])), f"{100 * r['ball_redrawn']:.1f}",
+            f"{100 * r['distractor_redrawn']:.1f}", f"{r['ball_r2']:.2f}", f"{r['distractor_r2']:.2f}",
+            "passes" if not r["check_separate"] else "fails", f"{r['wall_seconds'] / 60:.0f}",
+        ]  # fmt: skip
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
+    return "\n".join(lines)
+
+
 def selection_table(rows: list[dict], candidates: int, select_epoch: int | None = None) -> str:
     """Markdown: for each recipe, pin, threads and first seed s whose K = ``candidates`` trainings s..s+K-1 are all
     complete, the one the build keeps (the lowest held-out loss at ``select_epoch``, default the last; the first seed
@@ -272,6 +294,9 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
     if args.selection:
         print(selection_table(read_rows(args.out), args.selection, args.select_epoch))
+        return
+    if args.latents:
+        print(latents_table(read_rows(args.out)))
         return
     if args.table:
         print(table(read_rows(args.out), final=args.final))
