@@ -98,7 +98,12 @@ def test_only_due_epochs_are_kept(tmp_path, images):
     train_vae(train, CONFIG, seed=0, checkpoints=Recording(tmp_path / "every2", 2, resume=False))
     assert saved == [2]
     saved.clear()
-    train_vae(train, CONFIG, seed=0, checkpoints=Recording(tmp_path / "never", 0, resume=False))
+    train_vae_selected(train, CONFIG, seeds=[0], validation=images[1], select_epoch=1,
+                       checkpoints=Recording(tmp_path / "select", 2, resume=False))  # fmt: skip
+    assert saved == [1, 2]  # the selection's epoch, then every second one
+    saved.clear()
+    train_vae_selected(train, CONFIG, seeds=[0], validation=images[1], select_epoch=1,
+                       checkpoints=Recording(tmp_path / "never", 0, resume=False))  # fmt: skip
     assert saved == [] and not (tmp_path / "never").exists()
 
 

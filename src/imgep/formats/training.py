@@ -39,8 +39,8 @@ def checkpoint_folder(model_path: Path) -> Path:
 
 
 class TrainingCheckpoints:
-    """Keeps the state of the trainings of one model in ``folder``: every ``every`` epochs (0: only when forced)
-    and, with ``resume``, puts a training's kept state back into it (``imgep.vae.Checkpoints``)."""
+    """Keeps the state of the trainings of one model in ``folder``: every ``every`` epochs and when forced (0:
+    never); with ``resume``, puts a training's kept state back into it (``imgep.vae.Checkpoints``)."""
 
     def __init__(self, folder: Path, every: int, *, resume: bool) -> None:
         if not isinstance(every, int) or every < 0:
@@ -51,7 +51,7 @@ class TrainingCheckpoints:
         return self.folder / f"seed-{seed}.npz"
 
     def save(self, training, *, force: bool = False) -> None:
-        if not force and (self.every == 0 or training.epoch % self.every):
+        if self.every == 0 or (not force and training.epoch % self.every):
             return
         arrays, record = training.state()
         meta = json.dumps({"format": FORMAT_NAME, "version": FORMAT_VERSION, **record})
