@@ -17,6 +17,18 @@ def imgep(*args, timeout=120):
     )
 
 
+def interrupted_once(*args, written):
+    """Run ``imgep ARGS``, send it a Ctrl-C (SIGINT) once the file ``written`` exists; (exit code, stderr)."""
+    proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args)], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+    deadline = time.monotonic() + 60
+    while not written.exists() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    proc.send_signal(signal.SIGINT)
+    _, stderr = proc.communicate(timeout=30)
+    return proc.returncode, stderr
+
+
 @pytest.mark.parametrize(("algo", "controller"), [("rpe", "dmp"), ("rge-efr", "rbf"), ("mge-efr", "dmp")])
 def test_explore_then_coverage(tmp_path, algo, controller):
     out = tmp_path / algo
@@ -192,14 +204,8 @@ def test_a_killed_run_leaves_nothing_that_looks_complete(tmp_path):
 def test_an_interrupted_run_resumes_to_the_history_of_an_uninterrupted_one(tmp_path):
     args = ["explore", "--algo", "rge-efr", "--episodes", 20000, "--seed", 3, "--no-progress"]
     out = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args), "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)  # fmt: skip
-    deadline = time.monotonic() + 60
-    while not (out / "checkpoint.json").exists() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=30)
-    assert proc.returncode == 130 and "--resume continues from its last checkpoint" in stderr
+    returncode, stderr = interrupted_once(*args, "--out", out, written=out / "checkpoint.json")
+    assert returncode == 130 and "--resume continues from its last checkpoint" in stderr
     assert not (out / "run.json").exists()
     other = imgep(*args[:-1], "--seed", 4, "--out", out, "--resume")
     assert other.returncode == 2 and len(other.stderr.strip().splitlines()) == 1
@@ -292,14 +298,8 @@ def test_train_vae_interrupted_resumes_to_the_uninterrupted_model(tmp_path):
     assert imgep("dataset", "--n", 128, "--seed", 1, "--out", data).returncode == 0
     args = ["train-vae", "--data", data, "--latents", 4, "--epochs", 4, "--batch-size", 64, "--threads", 1,
             "--validation", 32, "--no-progress"]  # fmt: skip
-    proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args), "--out", out], stderr=subprocess.PIPE,
-                            text=True)  # fmt: skip
-    deadline = time.monotonic() + 60
-    while not (kept / "seed-0.npz").exists() and time.monotonic() < deadline:
-        time.sleep(0.01)
-    proc.send_signal(signal.SIGINT)
-    _, stderr = proc.communicate(timeout=30)
-    assert proc.returncode == 130 and "no model was written; the same command with --resume continues" in stderr
+    returncode, stderr = interrupted_once(*args, "--out", out, written=kept / "seed-0.npz")
+    assert returncode == 130 and "no model was written; the same command with --resume continues" in stderr
     assert not out.exists() and (kept / "seed-0.npz").exists()
     again = imgep(*args, "--out", out)
     assert again.returncode == 2 and "holds the state of an interrupted training: --resume goes on" in again.stderr
