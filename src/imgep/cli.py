@@ -295,8 +295,6 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
     from imgep.vae import PRESETS, train_vae, train_vae_selected
 
     refuse_existing(args.out, args.overwrite)
-    checkpoints = TrainingCheckpoints(checkpoint_folder(args.out), args.checkpoint_every, resume=args.resume)
-    _check_kept_state(args, checkpoints)
     try:
         data, _ = load_dataset(args.data)
     except DatasetFormatError as exc:
@@ -310,6 +308,8 @@ def cmd_train_vae(args: argparse.Namespace) -> int:
     }  # fmt: skip
     config = replace(PRESETS[args.preset], **{k: v for k, v in chosen.items() if v is not None})
     images, validation = _split_validation(data["images"], args, config.epochs)
+    checkpoints = TrainingCheckpoints(checkpoint_folder(args.out), args.checkpoint_every, resume=args.resume)
+    _check_kept_state(args, checkpoints)  # once the inputs are known good: --overwrite may discard a kept state
     select = args.select_epoch or config.epochs
     total = config.epochs + (args.candidates - 1) * select
     with epoch_bar(total, enabled=not args.no_progress) as progress:
