@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
 import json
 import os
 import subprocess
@@ -150,8 +151,6 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
 
 def state_folder(out: Path, recipe: str, seed: int, threads: int, pin: str) -> Path:
     """Where one training of the search keeps its state: ``<out>.training/<hash of recipe, seed, threads, pin>``."""
-    import hashlib
-
     digest = hashlib.sha256(json.dumps([recipe, seed, threads, pin]).encode()).hexdigest()[:16]
     return out.with_name(out.name + ".training") / digest
 
@@ -207,7 +206,7 @@ def table(rows: list[dict], *, final: bool = False) -> str:
     head += " distractor % by epoch |" if final else ""
     lines = [head + " ball R² | distractor R² | held-out loss | per-latent KL (nats) | check | min |",
              "|---" * (14 if final else 13) + "|"]  # fmt: skip
-    rows = sorted(rows, key=lambda r: (r["recipe"], r["pin"], r["threads"], r["seed"], r["epoch"]))
+    rows = _in_order(rows)
     last = {_key(r): r for r in rows}  # each training's last scored epoch (sorted by epoch)
     for r in rows:
         if final and last[_key(r)] is not r:
@@ -234,7 +233,7 @@ def latents_table(rows: list[dict]) -> str:
     lines = ["| recipe | seed | threads | epoch | reconstruction | KL | per-latent KL (nats) | ball latents | "
              "distractor latents | ball % | distractor % | ball R² | distractor R² | separate check | min |",
              "|---" * 15 + "|"]  # fmt: skip
-    for r in sorted(rows, key=lambda r: (r["recipe"], r["pin"], r["threads"], r["seed"], r["epoch"])):
+    for r in _in_order(rows):
         val, groups = r.get("validation") or {}, r.get("latents") or {}
         cells = [
             r["recipe"], r["seed"], r["threads"], r["epoch"], f"{val.get('reconstruction', float('nan')):.1f}",
@@ -275,6 +274,11 @@ def selection_table(rows: list[dict], candidates: int, select_epoch: int | None 
             f"{_verdict(final)} |"
         )
     return "\n".join(lines)
+
+
+def _in_order(rows: list[dict]) -> list[dict]:
+    """Rows by recipe, pin, threads, seed, then scored epoch: each training's epochs together, in order."""
+    return sorted(rows, key=lambda r: (r["recipe"], r["pin"], r["threads"], r["seed"], r["epoch"]))
 
 
 def _key(row: dict) -> tuple:
