@@ -5,9 +5,10 @@ The runs go through the public front door (``imgep dataset``, ``imgep train-vae`
 pins what a user gets, whatever the modules behind it look like. The engineered entries are the same bytes on every
 machine (``tests/test_portable_numerics.py`` proves the numerics CPU-independent) and are compared byte for byte
 everywhere. The learned algorithms use small models trained here (512 renders, 2 epochs, one thread), whose floats
-depend on torch's kernels: their entries are compared byte for byte where the numerics platform of the models and
-runs (``imgep.numerics``) is the recorded one, and elsewhere by what they mean (each model's reconstruction and KL,
-each run's final coverage, within the tolerances below); the test says which comparison ran. Either family changes
+depend on torch's kernels: their entries are compared byte for byte where the learned numerics of the models and
+runs (``imgep.numerics.learned_key``: torch's version, kernels and threads, not numpy's SIMD level nor its BLAS) are
+the recorded ones, and elsewhere by what they mean (each model's reconstruction and KL, each run's final coverage,
+within the tolerances below); the test says which comparison ran. Either family changes
 only when the science changes, and such a change updates the table deliberately:
 ``python tests/test_golden_histories.py --update``.
 """
@@ -23,6 +24,7 @@ import pytest
 
 from imgep.cli import main
 from imgep.formats.model import load_vae
+from imgep.numerics import learned_key
 
 TABLE = Path(__file__).with_name("golden_histories.json")
 ENGINEERED = ("rpe", "rge-efr", "mge-efr", "rge-efr-rare")
@@ -64,11 +66,12 @@ retrain_images = 400
 def compute_table(root: Path) -> dict:
     """The golden campaign built under ``root``: {"histories": {"controller/algo/seedNN": sha256 of history.npz},
     "coverage": {key: final coverage}, "models": {preset: reconstruction, KL}, "numerics": the sorted keys of the
-    numerics platforms the models were trained and the learned runs were computed on}."""
+    numerics platforms the models were trained and the learned runs were computed on, "learned_numerics": their
+    learned keys}."""
     root.mkdir(parents=True, exist_ok=True)
     data = root / "uniform.npz"
     assert main(["dataset", "--n", "512", "--seed", "0", "--out", str(data)]) == 0
-    models, keys = {}, set()
+    models, keys, learned = {}, set(), set()
     for preset in ("vae", "betavae"):
         args = ["train-vae", "--data", str(data), "--preset", preset, "--epochs", "2", "--threads", "1"]
         assert main([*args, "--seed", "0", "--out", str(root / f"{preset}.npz"), "--no-progress"]) == 0
@@ -76,17 +79,23 @@ def compute_table(root: Path) -> dict:
         last = training["history"][-1]
         models[preset] = {"reconstruction": last["reconstruction"], "kl": last["kl"]}
         keys.add(training["numerics"]["key"])
+        learned.add(learned_key(training["numerics"]))
     spec = root / "golden.toml"
     spec.write_text(SPEC)
     assert main(["campaign", str(spec), "--root", str(root)]) == 0
     runs = json.loads((root / "campaign.json").read_text())["runs"]
     name = {id(r): f"{r['variant']}/{r['algo']}/seed{r['seed']:02d}" for r in runs}
     keys |= {r["numerics_key"] for r in runs if r["algo"] in LEARNED}
+    for r in runs:
+        if r["algo"] in LEARNED:
+            record = json.loads((root / r["path"] / "run.json").read_text())
+            learned.add(learned_key(record["provenance"]["numerics"]))
     return {
         "histories": {name[id(r)]: r["history_sha256"] for r in runs},
         "coverage": {name[id(r)]: r["final_coverage"] for r in runs},
         "models": models,
         "numerics": sorted(keys),
+        "learned_numerics": sorted(learned),
     }
 
 
@@ -113,10 +122,10 @@ def test_engineered_histories_are_bit_identical_on_every_machine(table, golden):
 
 
 def compare_learned(table: dict, golden: dict) -> tuple[str, list[str]]:
-    """("bytes" or "meaning", what differs): byte for byte where the numerics platforms are the recorded ones,
-    else each model's reconstruction and KL and each run's final coverage within the tolerances."""
+    """("bytes" or "meaning", what differs): byte for byte where the learned numerics are the recorded ones, else
+    each model's reconstruction and KL and each run's final coverage within the tolerances."""
     keys = keys_of(golden, LEARNED)
-    if table["numerics"] == golden["numerics"]:
+    if table["learned_numerics"] == golden["learned_numerics"]:
         return "bytes", [k for k in keys if table["histories"].get(k) != golden["histories"][k]]
     failures = [f"{preset} {name}: {table['models'][preset][name]} vs {value}"
                 for preset, recorded in golden["models"].items() for name, value in recorded.items()
@@ -128,7 +137,8 @@ def compare_learned(table: dict, golden: dict) -> tuple[str, list[str]]:
 
 def test_learned_histories_are_bit_identical_on_their_platform_and_equivalent_elsewhere(table, golden):
     mode, changed = compare_learned(table, golden)
-    how = "byte for byte" if mode == "bytes" else f"by meaning ({table['numerics']} is not {golden['numerics']})"
+    here, recorded = table["learned_numerics"], golden["learned_numerics"]
+    how = "byte for byte" if mode == "bytes" else f"by meaning ({here} is not {recorded})"
     warnings.warn(f"learned golden entries compared {how}", stacklevel=1)
     assert not changed, f"{len(changed)} learned entries changed ({mode}): {'; '.join(changed[:6])}"
 
@@ -136,14 +146,14 @@ def test_learned_histories_are_bit_identical_on_their_platform_and_equivalent_el
 def test_the_learned_comparison_falls_back_to_meaning_and_can_fail(golden):
     """Without rebuilding anything: a table on another platform passes within the tolerances and fails beyond."""
     other = json.loads(json.dumps(golden))
-    other["numerics"] = ["another-platform"]
+    other["learned_numerics"] = ["another-platform"]
     other["histories"] = {k: "0" * 64 for k in other["histories"]}
     assert compare_learned(other, golden) == ("meaning", [])
     learned = keys_of(golden, LEARNED)[0]
     other["coverage"][learned] += 2 * COVERAGE_TOLERANCE
     mode, failures = compare_learned(other, golden)
     assert mode == "meaning" and len(failures) == 1 and failures[0].startswith(f"{learned}: coverage")
-    other["numerics"] = golden["numerics"]
+    other["learned_numerics"] = golden["learned_numerics"]
     mode, failures = compare_learned(other, golden)
     assert mode == "bytes" and len(failures) == len(keys_of(golden, LEARNED))
 

@@ -17,6 +17,7 @@ from imgep.numerics import (
     PIN_ENV,
     PINS,
     NumericsError,
+    learned_key,
     numerics_platform,
     numpy_features,
     pin_from_environment,
@@ -99,6 +100,38 @@ def test_the_key_ignores_what_does_not_change_the_package_floats(record, edit):
     other = copy.deepcopy(record)
     edit(other)
     assert platform_key(other) == record["key"]
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda r: r.update(machine="aarch64"),
+        lambda r: r.update(libc="glibc-2.31"),
+        lambda r: r["numpy"].update(version="2.0.0"),
+        lambda r: r["env"].update(MKL_CBWR="COMPATIBLE"),
+        lambda r: r["env"].update(GLIBC_TUNABLES="glibc.cpu.hwcaps=-AVX2"),
+        lambda r: r["torch"].update(cpu_capability="DEFAULT"),
+        lambda r: r["torch"].update(intra_op_threads=r["torch"]["intra_op_threads"] + 1),
+        lambda r: r["torch"].update(version="2.14.1"),
+        lambda r: r.update(torch=None),
+    ],
+)
+def test_the_learned_key_changes_with_torch_kernels_threads_and_libc(record, edit):
+    other = copy.deepcopy(record)
+    edit(other)
+    assert learned_key(other) != learned_key(record)
+
+
+def test_the_learned_key_ignores_numpy_simd_and_blas_which_the_full_key_does_not(record):
+    """The edits that made the golden AVX2 machine's key differ from an AVX-512 one's, whose learned bytes agree."""
+    other = copy.deepcopy(record)
+    other["numpy"]["found"] = other["numpy"]["found"][:1] if other["numpy"]["found"] else ["X86_V3"]
+    other["numpy"]["found"].append("AVX512_ICL")
+    next(p for p in other["threadpools"] if p["numpy"]).update(architecture="SkylakeX", version="0.3.30")
+    other["env"].update(OPENBLAS_L2_SIZE="512", OPENBLAS_CORETYPE="SkylakeX", NPY_DISABLE_CPU_FEATURES="AVX512F")
+    assert platform_key(other) != record["key"]
+    assert learned_key(other) == learned_key(record)
+    assert learned_key(record).startswith(f"{record['machine']}-{record['torch']['cpu_capability'].lower()}-t")
 
 
 def test_disabled_cpu_features_and_torch_import_in_a_fresh_process(record):

@@ -190,6 +190,32 @@ def platform_key(record: dict) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{record['machine']}-{simd}-{core}-{threads}") + f"-{digest}"
 
 
+# what a learned result computes with besides torch: the package's own numpy code is independent of numpy's SIMD
+# level, OpenBLAS and libm variants (imgep.portable; tests/test_portable_numerics.py); torch's scalar paths call libm
+_LEARNED_ENV = ("ONEDNN_MAX_CPU_ISA", "DNNL_MAX_CPU_ISA", "MKL_CBWR", "MKL_ENABLE_INSTRUCTIONS", "GLIBC_TUNABLES")
+
+
+def learned_key(record: dict) -> str:
+    """A short name for the fields of ``record`` that a learned result depends on (a VAE's weights, an RGE-VAE
+    history without the KDE sampler): the machine, libc, numpy's version, torch's version, capability and intra-op
+    threads, and the kernel settings of torch's libraries; not numpy's SIMD levels nor its BLAS, which the package
+    calls for no float such a result keeps.  Coarser than ``platform_key``: two processes with the same learned key
+    train the same bytes (checked between an AVX2 and an AVX-512 machine: the README's "Reproducible on every
+    machine").
+    """
+    torch = record["torch"]
+    fields = {
+        "machine": record["machine"],
+        "libc": record["libc"],
+        "numpy": record["numpy"]["version"],
+        "env": {k: record["env"].get(k) for k in _LEARNED_ENV},
+        "torch": None if torch is None else [torch["version"], torch["cpu_capability"], torch["intra_op_threads"]],
+    }
+    digest = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:8]
+    threads = "notorch" if torch is None else f"{torch['cpu_capability'].lower()}-t{torch['intra_op_threads']}"
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{record['machine']}-{threads}") + f"-{digest}"
+
+
 def onednn_isa() -> str | None:
     """The ISA oneDNN runs its kernels with, read from its verbose output; None without oneDNN."""
     global _onednn_isa

@@ -42,7 +42,7 @@ from torch import nn
 
 from imgep.diagnostics import bernoulli_nll, reconstruction_quality
 from imgep.fileio import fingerprint_images
-from imgep.numerics import numerics_platform
+from imgep.numerics import learned_key, numerics_platform
 
 __all__ = ["ARCHITECTURES", "PRESETS", "RECIPE_IMAGES", "Architecture", "Checkpoints", "ConvVAE", "TrainedVAE",
            "VAEConfig", "anneal_factor", "at_recipe_scale", "build_network", "capacity_target", "check_image_batch",
@@ -737,9 +737,10 @@ class Training:
     @cached_property
     def identity(self) -> dict:
         """What a kept state must match to go on with this training (JSON-able): the configuration, seed and thread
-        count, the training and held-out images and the initial model, and the numerics key (the kernels)."""
+        count, the training and held-out images and the initial model, and the learned numerics key (the kernels:
+        a state kept on one machine goes on on another that trains the same bytes)."""
         with _training_settings(self.threads):
-            key = numerics_platform(torch=True)["key"]
+            key = learned_key(numerics_platform(torch=True))
         return {
             "config": self.config.to_dict(), "seed": self.seed, "threads": self.threads,
             "images_sha256": fingerprint_images(self.images),

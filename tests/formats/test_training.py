@@ -129,6 +129,33 @@ def test_the_state_of_another_training_is_refused_and_left_as_it_was(tmp_path, i
     assert (tmp_path / "seed-0.npz").read_bytes() == before
 
 
+def test_a_state_goes_on_where_the_learned_kernels_agree_and_not_elsewhere(tmp_path, images, monkeypatch):
+    """Another numpy SIMD level or BLAS (an AVX-512 machine beside an AVX2 one) trains the same bytes; another torch
+    capability does not."""
+    import imgep.vae
+
+    checkpoints, before = kept_state(tmp_path, images)
+    real = imgep.vae.numerics_platform
+
+    def elsewhere(edit):
+        def platform(*args, **kwargs):
+            record = real(*args, **kwargs)
+            edit(record)
+            return record
+
+        monkeypatch.setattr(imgep.vae, "numerics_platform", platform)
+
+    elsewhere(lambda r: r["numpy"].update(found=["X86_V3", "AVX512_ICL"]) or r["env"].update(OPENBLAS_L2_SIZE="512"))
+    progress, seen = stop_after(99)
+    train_vae(images[0], CONFIG, seed=0, progress=progress, checkpoints=checkpoints)
+    assert seen == [1, 2, 3]  # epoch 1 restored
+    (tmp_path / "seed-0.npz").write_bytes(before)
+    elsewhere(lambda r: r["torch"].update(cpu_capability="DEFAULT"))
+    refused = r"seed-0\.npz: .*numerics '[^']+' there, '[^']+-default-t1-\w+' now"
+    with pytest.raises(TrainingCheckpointError, match=refused):
+        train_vae(images[0], CONFIG, seed=0, checkpoints=checkpoints)
+
+
 def test_other_images_are_refused(tmp_path, images):
     checkpoints, _ = kept_state(tmp_path, images)
     with pytest.raises(TrainingCheckpointError, match="images_sha256"):
