@@ -37,6 +37,9 @@ def test_a_search_scores_each_training_resumes_and_prints_its_table(tmp_path, mo
     assert [(r["seed"], r["threads"], r["epoch"]) for r in rows] == [(3, 1, 1), (3, 1, 2)]
     assert rows[-1]["complete"] and "complete" not in rows[0] and rows[-1]["train_images"] == 64
     assert rows[-1]["recipe"] == "vae epochs=2 batch_size=32 init=pytorch-2018"
+    config = rows[-1]["config"]  # the whole recipe, as trained
+    assert (config["epochs"], config["batch_size"], config["init"], config["threads"]) == (2, 32, "pytorch-2018", 1)
+    assert config["anneal_steps"] == 3130 and config["lr"] == 1e-3
     assert len(rows[-1]["kl_per_latent"]) == 10 and rows[-1]["kl_per_latent"] == sorted(rows[-1]["kl_per_latent"])[::-1]
     assert rows[-1]["check"] and 0.0 <= rows[-1]["ball_redrawn"] <= 1.0  # 2 epochs on 64 images: not a goal space
     losses = [r["validation"]["loss"] for r in rows]
@@ -102,7 +105,8 @@ def test_an_interrupted_training_goes_on_from_its_kept_state_to_the_same_rows(tm
 
     def args(out):
         return tool.parse_args(["--data", str(data), "--out", str(out), "--set", "epochs=3", "--set", "batch_size=32",
-                                "--train", "64", "--validation", "16", "--score-epochs", "3"])  # fmt: skip
+                                "--train", "64", "--validation", "16", "--score-epochs", "3",
+                                "--reset-heads", "2"])  # fmt: skip
 
     tool.run_one(args(tmp_path / "whole.jsonl"), 3, 1)
     run_epoch = Training.run_epoch
@@ -117,7 +121,9 @@ def test_an_interrupted_training_goes_on_from_its_kept_state_to_the_same_rows(tm
         patch.setattr(Training, "run_epoch", interrupted)
         tool.run_one(args(out), 3, 1)
     assert not out.exists()
-    assert tool.state_folder(out, "vae epochs=3 batch_size=32", 3, 1, "").is_dir()
+    assert tool.state_folder(
+        out, "vae epochs=3 batch_size=32 reset-heads=2", 3, 1, ""
+    ).is_dir()  # kept before the reset
     tool.run_one(args(out), 3, 1)
     rows, whole = tool.read_rows(out), tool.read_rows(tmp_path / "whole.jsonl")
     assert [r["epoch"] for r in rows] == [3] and rows[-1]["resumed_at"] == [2] and rows[-1]["complete"]
@@ -125,3 +131,22 @@ def test_an_interrupted_training_goes_on_from_its_kept_state_to_the_same_rows(tm
         kept = {k: v for k, v in row.items() if k not in ("wall_seconds", "resumed_at")}
         assert kept == {k: v for k, v in other.items() if k != "wall_seconds"}
     assert not (tmp_path / "scores.jsonl.training").exists()
+
+
+def test_resetting_the_latent_heads_draws_only_them_afresh_and_drops_their_adam_state():
+    from imgep.vae import Training, VAEConfig
+
+    tool = load_tool()
+    images = np.random.default_rng(0).integers(0, 256, (32, 64, 64, 3), dtype=np.uint8)
+    training = Training(images, VAEConfig(batch_size=32, epochs=2, threads=1), seed=0)
+    training.run_epoch()
+    before = {k: v.clone() for k, v in training.net.state_dict().items()}
+    tool.reset_latent_heads(training)
+    after = training.net.state_dict()
+    changed = sorted(k for k in before if not (before[k] == after[k]).all())
+    assert changed == ["decoder.0.bias", "decoder.0.weight", "encoder.13.bias", "encoder.13.weight"]
+    assert after["encoder.13.weight"].abs().max() <= 1 / 16 and after["decoder.0.weight"].abs().max() <= 1 / 10**0.5
+    heads = {id(training.net.get_parameter(k)) for k in changed}
+    assert {id(p) for p in training.optimiser.state} == {id(p) for p in training.net.parameters()} - heads
+    training.run_epoch()  # Adam starts their moments again
+    assert len(training.optimiser.state) == len(list(training.net.parameters()))

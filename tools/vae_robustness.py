@@ -4,18 +4,19 @@
         --set init=pytorch-2018 --seeds 0 1 2 3 4 --threads 1 2 --score-epochs 10 15 20 --jobs 2
 
 Each training trains on the dataset's first ``--train`` images and records, after each epoch, the held-out loss on
-the next ``--validation`` images (images only: the label-free signal a build selects by).  At each scored epoch it
+the next ``--validation`` images (images only: the label-free signal a build selects by). At each scored epoch it
 verifies the goal space as notebook 02 does, on renders with known positions (1,000 held-out renders of seed 1,
 position read-outs fitted on 5,000 of seed 2): the share of images in which each object is redrawn, each position's
-R² from all latents, the per-latent KL and ``goal_space_check``.  One JSON line per scored epoch goes to ``--out``;
-a training already complete there is not run again, and one interrupted goes on from the state it keeps every
-epoch (``<out>.training/``), so an interrupted search resumes to the same rows.  Trainings run as
-subprocesses, as many at once as ``--jobs`` cores allow (a training with 2 threads takes 2).  ``--pin`` pins torch's
-kernels for the subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind.  ``--table`` prints the
+R² from all latents, the per-latent KL and ``goal_space_check``. One JSON line per scored epoch goes to ``--out``; a
+training already complete there is not run again, and one interrupted goes on from the state it keeps every epoch
+(``<out>.training/``), so an interrupted search resumes to the same rows. Trainings run as subprocesses, as many at
+once as ``--jobs`` cores allow (a training with 2 threads takes 2). ``--pin`` pins torch's kernels for the
+subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind. ``--reset-heads E`` (an experiment on how
+latents are recruited) draws the latent layers afresh after epoch E (``reset_latent_heads``). ``--table`` prints the
 markdown table of ``--out`` and exits (``--latents``: how each training's per-latent KL and latent groups evolve);
-``--selection K`` prints instead what the build's rule (``imgep train-vae --candidates K --select-epoch E``)
-keeps from the trainings there: for each first seed s, the candidate of seeds s to s+K-1 with the lowest held-out
-loss at epoch E, and how that model verifies at its last scored epoch.
+``--selection K`` prints instead what the build's rule (``imgep train-vae --candidates K --select-epoch E``) keeps
+from the trainings there: for each first seed s, the candidate of seeds s to s+K-1 with the lowest held-out loss at
+epoch E, and how that model verifies at its last scored epoch.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ import argparse
 import contextlib
 import hashlib
 import json
+import math
 import os
 import subprocess
 import sys
@@ -49,6 +51,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
     p.add_argument("--jobs", type=int, default=2, help="cores to fill with trainings")
     p.add_argument("--pin", choices=("default", "avx2", "avx512", "none"), help="IMGEP_PIN_NUMERICS for trainings")
+    p.add_argument(
+        "--reset-heads",
+        type=int,
+        metavar="EPOCH",
+        help="an experiment: after EPOCH epochs, draw the latent layers afresh (reset_latent_heads)",
+    )
     p.add_argument("--table", action="store_true", help="print the table of --out and exit")
     p.add_argument("--final", action="store_true", help="with --table: one row per training, its last scored epoch")
     p.add_argument("--latents", action="store_true", help="print the per-latent KL table of --out and exit")
@@ -69,7 +77,8 @@ def recipe_config(args: argparse.Namespace):
             overrides[key] = json.loads(value)  # numbers, booleans, null
         except json.JSONDecodeError:
             overrides[key] = value  # a bare string, e.g. init=pytorch-2018
-    name = args.recipe or " ".join([args.preset, *args.set])
+    reset = [f"reset-heads={args.reset_heads}"] if args.reset_heads is not None else []
+    name = args.recipe or " ".join([args.preset, *args.set, *reset])
     return preset(args.preset, **overrides), name
 
 
@@ -123,9 +132,12 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
     training = Training(train, config, seed=seed, validation=validation if len(validation) else None)
     checkpoints.restore(training)
     while True:
+        if training.epoch == args.reset_heads:  # before the epoch after it: a state kept at that epoch resets too
+            reset_latent_heads(training)
         if training.epoch in epochs and training.epoch not in written:  # a restored epoch may be unwritten yet
             row = {
-                "recipe": name, "seed": seed, "threads": threads, "epoch": training.epoch, "pin": pin,
+                "recipe": name, "config": config.to_dict(), "seed": seed, "threads": threads, "epoch": training.epoch,
+                "pin": pin, "reset_heads": args.reset_heads, "step": training.step,
                 "train_images": len(train), "capability": torch.backends.cpu.get_cpu_capability(),
                 "train_loss": training.history[-1]["loss"], "validation": training.history[-1].get("validation"),
                 "wall_seconds": time.perf_counter() - training.started,
@@ -147,6 +159,28 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
     checkpoints.drop()
     with contextlib.suppress(OSError):  # the search's state folder, once no training keeps a state there
         checkpoints.folder.parent.rmdir()
+
+
+def reset_latent_heads(training) -> None:
+    """Draw the encoder's last layer (256 -> 2 x latents) and the decoder's first (latents -> 256) afresh from the
+    training's generator, PyTorch's rule, and drop their Adam state: the latents start again from features already
+    trained (an experiment on how latents are recruited, not a recipe of the package)."""
+    import torch
+    from torch import nn
+
+    from imgep.vae import _training_settings
+
+    net = training.net
+    heads = [
+        [m for m in net.encoder if isinstance(m, nn.Linear)][-1],
+        [m for m in net.decoder if isinstance(m, nn.Linear)][0],
+    ]
+    with _training_settings(training.threads), torch.no_grad():
+        for layer in heads:
+            bound = 1.0 / math.sqrt(layer.weight.shape[1])
+            for p in (layer.weight, layer.bias):
+                p.uniform_(-bound, bound, generator=training.generator)
+                training.optimiser.state.pop(p, None)
 
 
 def state_folder(out: Path, recipe: str, seed: int, threads: int, pin: str) -> Path:
