@@ -123,7 +123,8 @@ def test_the_learned_key_changes_with_torch_kernels_threads_and_libc(record, edi
 
 
 def test_the_learned_key_ignores_numpy_simd_and_blas_which_the_full_key_does_not(record):
-    """The edits that made the golden AVX2 machine's key differ from an AVX-512 one's, whose learned bytes agree."""
+    """Edits like those between the golden AVX2 machine's record and an AVX-512 one's (numpy's levels, OpenBLAS's
+    settings), whose learned bytes agree."""
     other = copy.deepcopy(record)
     other["numpy"]["found"] = other["numpy"]["found"][:1] if other["numpy"]["found"] else ["X86_V3"]
     other["numpy"]["found"].append("AVX512_ICL")
