@@ -25,7 +25,6 @@ import argparse
 import contextlib
 import hashlib
 import json
-import math
 import os
 import subprocess
 import sys
@@ -165,21 +164,19 @@ def reset_latent_heads(training) -> None:
     """Draw the encoder's last layer (256 -> 2 x latents) and the decoder's first (latents -> 256) afresh from the
     training's generator, PyTorch's rule, and drop their Adam state: the latents start again from features already
     trained (an experiment on how latents are recruited, not a recipe of the package)."""
-    import torch
     from torch import nn
 
-    from imgep.vae import _training_settings
+    from imgep.vae import _init_weights, _training_settings
 
     net = training.net
     heads = [
         [m for m in net.encoder if isinstance(m, nn.Linear)][-1],
         [m for m in net.decoder if isinstance(m, nn.Linear)][0],
     ]
-    with _training_settings(training.threads), torch.no_grad():
+    with _training_settings(training.threads):
         for layer in heads:
-            bound = 1.0 / math.sqrt(layer.weight.shape[1])
+            _init_weights(layer, training.generator)  # weight, then bias: U(-1/sqrt(fan_in), +1/sqrt(fan_in))
             for p in (layer.weight, layer.bias):
-                p.uniform_(-bound, bound, generator=training.generator)
                 training.optimiser.state.pop(p, None)
 
 

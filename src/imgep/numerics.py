@@ -183,11 +183,19 @@ def platform_key(record: dict) -> str:
         "env": {k: record["env"].get(k) for k in _KEYED_ENV},
         "torch": None if torch is None else [torch["version"], torch["cpu_capability"], torch["intra_op_threads"]],
     }
-    digest = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:8]
     simd = record["numpy"]["found"][-1] if record["numpy"]["found"] else "baseline"
     core = "+".join(str(arch) for _, _, arch in blas) or "noblas"
-    threads = "notorch" if torch is None else f"{torch['cpu_capability'].lower()}-t{torch['intra_op_threads']}"
-    return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{record['machine']}-{simd}-{core}-{threads}") + f"-{digest}"
+    return _short_key([record["machine"], simd, core, _torch_label(torch)], fields)
+
+
+def _torch_label(torch: dict | None) -> str:
+    return "notorch" if torch is None else f"{torch['cpu_capability'].lower()}-t{torch['intra_op_threads']}"
+
+
+def _short_key(labels: list[str], fields: dict) -> str:
+    """The readable labels joined by '-', then a hash of every field."""
+    digest = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:8]
+    return re.sub(r"[^A-Za-z0-9_.+-]", "_", "-".join(labels)) + f"-{digest}"
 
 
 # what a learned result computes with besides torch: the package's own numpy code is independent of numpy's SIMD
@@ -211,9 +219,7 @@ def learned_key(record: dict) -> str:
         "env": {k: record["env"].get(k) for k in _LEARNED_ENV},
         "torch": None if torch is None else [torch["version"], torch["cpu_capability"], torch["intra_op_threads"]],
     }
-    digest = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:8]
-    threads = "notorch" if torch is None else f"{torch['cpu_capability'].lower()}-t{torch['intra_op_threads']}"
-    return re.sub(r"[^A-Za-z0-9_.+-]", "_", f"{record['machine']}-{threads}") + f"-{digest}"
+    return _short_key([record["machine"], _torch_label(torch)], fields)
 
 
 def onednn_isa() -> str | None:
