@@ -130,7 +130,9 @@ $(D)/%/results.json: $(D)/%/campaign.json
 
 $(FIGURES)/fig1_environment.json: notebooks/01_environment_and_primitives.ipynb | $(STAMP)
 	$(call notebook,$<,01_environment_and_primitives)
-$(FIGURES)/fig2_goal_space.json: notebooks/02_goal_space_learning.ipynb $(MODELS)
+# the published weights, where a user imported them (README, "A reference condition from published weights")
+IMPORTED := $(wildcard $(D)/models/authors-vae.npz $(D)/models/authors-betavae.npz)
+$(FIGURES)/fig2_goal_space.json: notebooks/02_goal_space_learning.ipynb $(MODELS) $(IMPORTED)
 	$(call notebook,$<,02_goal_space_learning)
 $(FIGURES)/fig5_coverage_%.json: notebooks/03_figure5_coverage.ipynb $(D)/%/results.json
 	$(call notebook,$<,03_figure5_coverage-$*,--param campaign=$*)

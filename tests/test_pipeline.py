@@ -7,6 +7,7 @@ the paper, and executes every notebook.
 import json
 import os
 import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -90,6 +91,35 @@ def test_a_second_build_redoes_nothing_and_a_corrupt_run_is_rerun_to_the_same_da
     assert "re-running dmp/rge-efr/seed01" in again.stderr
     assert "(unchanged)" in again.stderr
     assert outputs(build) == before  # the restored run is bit-identical, so nothing downstream was rebuilt
+
+
+def test_imported_weights_are_checked_and_their_claims_decided(build, tmp_path):
+    """Weights imported as models/authors-betavae.npz (here the tiny build's own, saved as a state dict) are verified
+    by notebook 02 beside the build's models, and the report decides the published beta-VAE's goal-space claim."""
+    import torch
+
+    from imgep.formats.model import load_vae
+
+    models = build / "data" / "tiny" / "models"
+    state = tmp_path / "weights.pth"
+    torch.save(load_vae(models / "betavae.npz").network.state_dict(), state)
+    dataset = next((build / "data" / "tiny" / "datasets").glob("*.npz"))
+    imported = subprocess.run([sys.executable, "-m", "imgep", "import-weights", str(state), "--kind", "betavae",
+                               "--data", str(dataset), "--out", str(models / "authors-betavae.npz")],
+                              capture_output=True, text=True)  # fmt: skip
+    assert imported.returncode == 0, imported.stderr
+    try:
+        again = make(build)
+        assert again.returncode == 0, again.stderr[-3000:]
+        sidecar = json.loads((build / "figures" / "fig2_goal_space.json").read_text())
+        assert set(sidecar["checks"]) == {"vae", "betavae", "betavae@authors"}
+        assert sidecar["recipe_scale"]["betavae@authors"] is True  # imported weights are judged as they are
+        report = (build / "paper" / "REPRODUCTION-tiny.md").read_text()
+        row = next(line for line in report.splitlines() if line.startswith("| The published beta-VAE's"))
+        assert "no goal-space check" not in row and "R² of the position from all latents" in row
+        assert "| betavae@authors | imported from `weights.pth`, training unknown (held-out scores) |" in report
+    finally:
+        (models / "authors-betavae.npz").unlink()
 
 
 def test_a_failing_step_fails_make_and_writes_no_figure_from_it(build, tmp_path):

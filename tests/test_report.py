@@ -233,6 +233,45 @@ def test_claims_on_a_model_that_fails_the_check_are_undecided(tmp_path):
     assert _undecided(claim, results, goal) is None
 
 
+def test_the_modular_claims_wait_for_a_separating_beta_vae_and_are_decided_on_the_imported_one(tmp_path):
+    claims = {c["id"]: c for c in load_claims(ROOT / "paper" / "claims.toml")["claims"]}
+    finals = {"rge-betavae": [0.60, 0.61, 0.62], "mge-betavae": [0.70, 0.71, 0.72], "mge-efr": [0.70, 0.72, 0.71],
+              "rge-betavae@authors": [0.60, 0.62, 0.61], "mge-betavae@authors": [0.78, 0.79, 0.80]}  # fmt: skip
+    results = results_with(finals)
+    goal = goal_sidecar(tmp_path, {"vae": [], "betavae": ["ball and distractor not carried by separate latents"],
+                                   "betavae@authors": []})  # fmt: skip
+    goal["models"]["betavae@authors"] = {"fingerprint": "a" * 64}  # told apart from ours by its fingerprint
+    goal["content"]["betavae@authors"] = goal["content"]["vae"]
+    for algo in ("rge-betavae", "mge-betavae", "rge-betavae@authors", "mge-betavae@authors"):
+        results["groups"]["dmp"][algo]["settings"]["model_fingerprint"] = ("a" if "@" in algo else "b") * 64
+    pairs = [(c["a"], c["b"]) for c in claims.values() if c.get("a") in finals and c.get("b") in finals]
+    welch = welch_rows(results, pairs)
+
+    def decide(claim_id):
+        claim = claims[claim_id]
+        return _undecided(claim, results, goal) or evaluate(claim, results, welch, "dmp", tmp_path, 3)
+
+    for ours in ("modular-betavae-beats-flat", "modular-betavae-like-efr"):  # our beta-VAE fails the check
+        verdict = decide(ours)
+        assert verdict["verdict"] == "undecided" and "betavae fails the goal-space check" in verdict["ours"]
+    assert decide("modular-betavae-beats-flat-authors")["verdict"] == "reproduced"
+    like = decide("modular-betavae-like-efr-authors")
+    assert like["verdict"] == "not reproduced" and like["ours"].startswith("Δ = +0.080")
+    goal["checks"]["betavae"] = []  # a beta-VAE of ours that separates the objects: decided as the data say
+    assert decide("modular-betavae-beats-flat")["verdict"] == "reproduced"
+    assert decide("modular-betavae-like-efr")["verdict"] == "reproduced"
+    (tmp_path / "fig2_goal_space.json").write_text(json.dumps(goal))
+    imported = evaluate(claims["betavae-disentangles-authors"], results, {}, "dmp", tmp_path)
+    assert imported["verdict"] == "reproduced" and "[0, 1] follow the ball" in imported["ours"]
+    for key in ("checks", "content", "models"):  # a build without the published weights: nothing to decide
+        del goal[key]["betavae@authors"]
+    (tmp_path / "fig2_goal_space.json").write_text(json.dumps(goal))
+    assert evaluate(claims["betavae-disentangles-authors"], results, {}, "dmp", tmp_path)["verdict"] == "pending"
+    ours_only = results_with({k: v for k, v in finals.items() if "@" not in k})
+    claim = claims["modular-betavae-beats-flat-authors"]
+    assert evaluate(claim, ours_only, welch_rows(ours_only, []), "dmp", tmp_path, 3)["verdict"] == "pending"
+
+
 def robot_figures(figures, finals, source="simulator"):
     """Notebook 06's outputs for synthetic robot finals: the Figure 6 sidecar and the Welch table of each frame."""
     episodes = list(range(50, 5001, 50))

@@ -552,8 +552,10 @@ def _models_table(goal: dict | None, campaigns: list[dict]) -> str:
         content, failures = goal["content"][name], goal["checks"][name]
         redrawn = [f"{quality[o]['reconstructed']}/{quality[o]['visible']}" for o in ("ball", "distractor")]
         training = goal["models"][name]["training"]
-        lines.append(f"| {name} | uniform dataset, {training['n_images']} images, {training['epochs']} epochs "
-                     f"(held-out scores) | {redrawn[0]} | {redrawn[1]} | {content['r2']['ball']:.2f} / "
+        trained = (f"imported from `{training['source']}`, training unknown" if training.get("imported") else
+                   f"uniform dataset, {training['n_images']} images, {training['epochs']} epochs")  # fmt: skip
+        lines.append(f"| {name} | {trained} (held-out scores) | {redrawn[0]} | {redrawn[1]} | "
+                     f"{content['r2']['ball']:.2f} / "
                      f"{content['r2']['distractor']:.2f} | {content['latents']['ball']} / "
                      f"{content['latents']['distractor']} | {'yes' if content['separate'] else 'no'} | "
                      f"{'passes' if not failures else 'fails: ' + '; '.join(failures)} |")  # fmt: skip
