@@ -181,11 +181,15 @@ def platform_key(record: dict) -> str:
         "numpy": [record["numpy"]["version"], record["numpy"]["baseline"], record["numpy"]["found"]],
         "blas": blas,
         "env": {k: record["env"].get(k) for k in _KEYED_ENV},
-        "torch": None if torch is None else [torch["version"], torch["cpu_capability"], torch["intra_op_threads"]],
+        "torch": _torch_fields(torch),
     }
     simd = record["numpy"]["found"][-1] if record["numpy"]["found"] else "baseline"
     core = "+".join(str(arch) for _, _, arch in blas) or "noblas"
     return _short_key([record["machine"], simd, core, _torch_label(torch)], fields)
+
+
+def _torch_fields(torch: dict | None) -> list | None:
+    return None if torch is None else [torch["version"], torch["cpu_capability"], torch["intra_op_threads"]]
 
 
 def _torch_label(torch: dict | None) -> str:
@@ -217,7 +221,7 @@ def learned_key(record: dict) -> str:
         "libc": record["libc"],
         "numpy": record["numpy"]["version"],
         "env": {k: record["env"].get(k) for k in _LEARNED_ENV},
-        "torch": None if torch is None else [torch["version"], torch["cpu_capability"], torch["intra_op_threads"]],
+        "torch": _torch_fields(torch),
     }
     return _short_key([record["machine"], _torch_label(torch)], fields)
 

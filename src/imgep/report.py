@@ -555,9 +555,9 @@ def _models_table(goal: dict | None, campaigns: list[dict]) -> str:
         trained = (f"imported from `{training['source']}`, training unknown" if training.get("imported") else
                    f"uniform dataset, {training['n_images']} images, {training['epochs']} epochs")  # fmt: skip
         lines.append(f"| {name} | {trained} (held-out scores) | {redrawn[0]} | {redrawn[1]} | "
-                     f"{content['r2']['ball']:.2f} / "
-                     f"{content['r2']['distractor']:.2f} | {content['latents']['ball']} / "
-                     f"{content['latents']['distractor']} | {'yes' if content['separate'] else 'no'} | "
+                     f"{content['r2']['ball']:.2f} / {content['r2']['distractor']:.2f} | "
+                     f"{content['latents']['ball']} / {content['latents']['distractor']} | "
+                     f"{'yes' if content['separate'] else 'no'} | "
                      f"{'passes' if not failures else 'fails: ' + '; '.join(failures)} |")  # fmt: skip
     for results in campaigns:
         for controller, group in results["groups"].items():
