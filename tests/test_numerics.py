@@ -168,15 +168,11 @@ def test_onednn_probe_prints_nothing(capfd):
 
 @pytest.fixture
 def unpinned(monkeypatch):
-    """No pinning variable set and nothing pinned; afterwards, the variables as they were (pins set some)."""
-    saved = {name: os.environ.pop(name, None) for name in PINNED_VARS}
+    """No pinning variable set and nothing pinned; afterwards, the variables as they were (pins set some). Undone
+    by monkeypatch itself, last in first out, so a test's own setenv of a pinned variable cannot outlive it."""
+    for name in PINNED_VARS:
+        monkeypatch.delenv(name, raising=False)
     monkeypatch.setattr(numerics, "_pinned", None)
-    yield
-    for name, value in saved.items():
-        if value is None:
-            os.environ.pop(name, None)
-        else:
-            os.environ[name] = value
 
 
 @x86_only
