@@ -1,0 +1,143 @@
+"""Go on from a kept VAE training state with another capacity schedule: the β-VAE schedules K, M and N of the README.
+
+    .venv/bin/python tools/vae_branch.py --state RUN.jsonl.training/<hash>/seed-1.npz --data DATASET \\
+        --out branch.jsonl --recipe "H's state at epoch 210, ..." --capacity 25 12 6260 --epochs 40 --score-every 5
+
+The state is one that ``tools/vae_robustness.py`` keeps every epoch (copy it: that tool overwrites it, and drops it
+when its training completes). From the state's step on, the capacity goes linearly from C0 to C1 over STEPS steps,
+then is held (the config records this as ``pretrain_steps`` = the state's step); ``--beta`` may replace β.
+``--redraw-beyond K`` (an experiment on how latents are recruited) first draws afresh every active latent (held-out
+KL of at least 0.1 nat) but the K of largest held-out KL: their encoder outputs (mean and log-variance) and their
+decoder inputs, PyTorch's rule, with those entries' Adam moments zeroed. The choice reads images only. Every
+``--score-every`` epochs one JSON line in ``tools/vae_robustness.py``'s format goes to ``--out`` (with
+``branched_at`` and ``redrawn``), and the state is kept in ``<out>.state/seed-S.npz`` to branch again from.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+import imgep  # noqa: F401 (first: importing imgep pins torch's kernels, IMGEP_PIN_NUMERICS, before torch loads)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import vae_robustness  # noqa: E402
+
+ACTIVE_KL = 0.1  # nats: a latent below this on the held-out images carries nothing, and is left as it is
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--state", type=Path, required=True, help="a kept training state (seed-S.npz)")
+    p.add_argument("--data", type=Path, required=True, help="the dataset the state was trained on")
+    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
+    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+    p.add_argument("--out", type=Path, required=True, help="JSON lines of scores (appended)")
+    p.add_argument("--recipe", required=True, help="the name of this branch in the tables")
+    p.add_argument("--capacity", nargs=3, type=float, required=True, metavar=("C0", "C1", "STEPS"))
+    p.add_argument("--beta", type=float, help="replace the state's β")
+    p.add_argument("--epochs", type=int, required=True, help="epochs to train after the state's")
+    p.add_argument("--score-every", type=int, default=5)
+    p.add_argument("--redraw-beyond", type=int, metavar="K", help="draw afresh the active latents but the K largest")
+    return p.parse_args(argv)
+
+
+def latents_beyond(kl: np.ndarray, keep: int) -> list[int]:
+    """The latents with held-out KL ``kl`` (L,) ≥ ACTIVE_KL that are not among the ``keep`` of largest KL, largest
+    first (the order they are drawn in)."""
+    order = np.argsort(-np.asarray(kl))
+    return [int(j) for j in order[keep:] if kl[j] >= ACTIVE_KL]
+
+
+def redraw_latents(training, latents: list[int]) -> None:
+    """Draw the encoder's outputs (mean j and log-variance L + j) and the decoder's input column j of each latent j
+    afresh from the training's generator, U(±1/sqrt(fan_in)), and zero Adam's moments of those entries."""
+    import torch
+    from torch import nn
+
+    from imgep.vae import _training_settings
+
+    net, n, state = training.net, training.config.latents, training.optimiser.state
+    enc = [m for m in net.encoder if isinstance(m, nn.Linear)][-1]
+    dec = [m for m in net.decoder if isinstance(m, nn.Linear)][0]
+    b_enc, b_dec = 1 / np.sqrt(enc.weight.shape[1]), 1 / np.sqrt(dec.weight.shape[1])
+    with _training_settings(training.threads), torch.no_grad():
+        for j in latents:
+            for row in (j, n + j):
+                enc.weight[row].uniform_(-b_enc, b_enc, generator=training.generator)
+                enc.bias[row].uniform_(-b_enc, b_enc, generator=training.generator)
+                for p in (enc.weight, enc.bias):
+                    for moment in ("exp_avg", "exp_avg_sq"):
+                        state[p][moment][row] = 0
+            dec.weight[:, j].uniform_(-b_dec, b_dec, generator=training.generator)
+            for moment in ("exp_avg", "exp_avg_sq"):
+                state[dec.weight][moment][:, j] = 0
+
+
+def load_training(args: argparse.Namespace):
+    """The Training of the kept state, restored (its identity checked against the dataset's images)."""
+    from imgep.formats.dataset import load_dataset
+    from imgep.formats.training import TrainingCheckpoints
+    from imgep.vae import Training, VAEConfig
+
+    with np.load(args.state) as kept:
+        meta = json.loads(str(kept["meta"][()]))
+    identity = meta["identity"]
+    images = load_dataset(args.data)[0]["images"]
+    train, validation = images[: args.train], images[args.train : args.train + args.validation]
+    training = Training(train, VAEConfig.from_dict(identity["config"]), seed=identity["seed"], validation=validation)
+    checkpoints = TrainingCheckpoints(args.state.parent, 1, resume=True)
+    if checkpoints.path(training.seed) != args.state:
+        raise SystemExit(f"error: --state {args.state}: expected a file named seed-{training.seed}.npz")
+    if not checkpoints.restore(training):
+        raise SystemExit(f"error: --state {args.state}: no state kept there")
+    return training, validation
+
+
+def main(argv: list[str] | None = None) -> None:
+    import torch
+
+    from imgep.formats.training import TrainingCheckpoints
+
+    args = parse_args(argv)
+    training, validation = load_training(args)
+    start, step0 = training.epoch, training.step
+    redrawn = None
+    if args.redraw_beyond is not None:
+        redrawn = latents_beyond(training.snapshot().kl_per_latent(validation), args.redraw_beyond)
+        redraw_latents(training, redrawn)
+    c0, c1, steps = args.capacity
+    beta = {} if args.beta is None else {"beta": args.beta}
+    training.config = dataclasses.replace(training.config, pretrain_steps=step0, capacity_start=c0, capacity_max=c1,
+                                          capacity_steps=int(steps), epochs=start + args.epochs, **beta)  # fmt: skip
+    training.__dict__.pop("identity", None)  # the kept states from here on are the branch's, with its config
+    kept = TrainingCheckpoints(Path(f"{args.out}.state"), 1, resume=False)
+    held_out, fit = vae_robustness.verification_sets()
+    while training.epoch < start + args.epochs:
+        training.run_epoch()
+        if (training.epoch - start) % args.score_every and training.epoch < start + args.epochs:
+            continue
+        row = {
+            "recipe": args.recipe, "config": training.config.to_dict(), "seed": training.seed,
+            "threads": training.threads, "epoch": training.epoch, "step": training.step,
+            "pin": os.environ.get("IMGEP_PIN_NUMERICS", ""),
+            "branched_at": {"state": str(args.state), "epoch": start, "step": step0}, "redrawn": redrawn,
+            "train_images": len(training.images), "capability": torch.backends.cpu.get_cpu_capability(),
+            "train_loss": training.history[-1]["loss"], "validation": training.history[-1]["validation"],
+            "wall_seconds": time.perf_counter() - training.started,
+            **vae_robustness.score(training.snapshot(), held_out, fit),
+        }  # fmt: skip
+        with open(args.out, "a") as f:
+            f.write(json.dumps(row) + "\n")
+        kept.save(training, force=True)
+
+
+if __name__ == "__main__":
+    main()
