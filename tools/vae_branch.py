@@ -60,13 +60,11 @@ def redraw_latents(training, latents: list[int]) -> None:
     """Draw the encoder's outputs (mean j and log-variance L + j) and the decoder's input column j of each latent j
     afresh from the training's generator, U(±1/sqrt(fan_in)), and zero Adam's moments of those entries."""
     import torch
-    from torch import nn
 
     from imgep.vae import _training_settings
 
-    net, n, state = training.net, training.config.latents, training.optimiser.state
-    enc = [m for m in net.encoder if isinstance(m, nn.Linear)][-1]
-    dec = [m for m in net.decoder if isinstance(m, nn.Linear)][0]
+    n, state = training.config.latents, training.optimiser.state
+    enc, dec = vae_robustness.latent_layers(training.net)
     b_enc, b_dec = 1 / np.sqrt(enc.weight.shape[1]), 1 / np.sqrt(dec.weight.shape[1])
     with _training_settings(training.threads), torch.no_grad():
         for j in latents:
@@ -87,8 +85,11 @@ def load_training(args: argparse.Namespace):
     from imgep.formats.training import TrainingCheckpoints
     from imgep.vae import Training, VAEConfig
 
-    with np.load(args.state) as kept:
-        meta = json.loads(str(kept["meta"][()]))
+    try:
+        with np.load(args.state) as kept:
+            meta = json.loads(str(kept["meta"][()]))
+    except (OSError, ValueError, KeyError) as error:
+        raise SystemExit(f"error: --state {args.state}: not a readable kept training state ({error})") from None
     identity = meta["identity"]
     images = load_dataset(args.data)[0]["images"]
     train, validation = images[: args.train], images[args.train : args.train + args.validation]

@@ -164,20 +164,24 @@ def reset_latent_heads(training) -> None:
     """Draw the encoder's last layer (256 -> 2 x latents) and the decoder's first (latents -> 256) afresh from the
     training's generator, PyTorch's rule, and drop their Adam state: the latents start again from features already
     trained (an experiment on how latents are recruited, not a recipe of the package)."""
-    from torch import nn
-
     from imgep.vae import _init_weights, _training_settings
 
-    net = training.net
-    heads = [
-        [m for m in net.encoder if isinstance(m, nn.Linear)][-1],
-        [m for m in net.decoder if isinstance(m, nn.Linear)][0],
-    ]
     with _training_settings(training.threads):
-        for layer in heads:
+        for layer in latent_layers(training.net):
             _init_weights(layer, training.generator)  # weight, then bias: U(-1/sqrt(fan_in), +1/sqrt(fan_in))
             for p in (layer.weight, layer.bias):
                 training.optimiser.state.pop(p, None)
+
+
+def latent_layers(net) -> tuple:
+    """The network's latent layers: the encoder's last Linear (hidden -> 2 x latents, means then log-variances) and
+    the decoder's first (latents -> hidden)."""
+    from torch import nn
+
+    return (
+        [m for m in net.encoder if isinstance(m, nn.Linear)][-1],
+        [m for m in net.decoder if isinstance(m, nn.Linear)][0],
+    )
 
 
 def state_folder(out: Path, recipe: str, seed: int, threads: int, pin: str) -> Path:
