@@ -36,6 +36,7 @@ def test_a_search_scores_each_training_resumes_and_prints_its_table(tmp_path, mo
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert [(r["seed"], r["threads"], r["epoch"]) for r in rows] == [(3, 1, 1), (3, 1, 2)]
     assert rows[-1]["complete"] and "complete" not in rows[0] and rows[-1]["train_images"] == 64
+    assert "-t1-" in rows[-1]["numerics"] and "-t1-" in rows[-1]["learned_key"]  # the training's threads, not ours
     assert rows[-1]["recipe"] == "vae epochs=2 batch_size=32 init=pytorch-2018"
     config = rows[-1]["config"]  # the whole recipe, as trained
     assert (config["epochs"], config["batch_size"], config["init"], config["threads"]) == (2, 32, "pytorch-2018", 1)
@@ -100,8 +101,8 @@ def test_an_interrupted_training_goes_on_from_its_kept_state_to_the_same_rows(tm
     data = tmp_path / "d.npz"
     assert main(["dataset", "--n", "80", "--seed", "0", "--out", str(data)]) == 0
     held_out, fit = tool.verification_sets()  # fewer renders to verify with: the rows are compared, not judged
-    monkeypatch.setattr(tool, "verification_sets", lambda: ({k: v[:200] for k, v in held_out.items()},
-                                                            {k: v[:600] for k, v in fit.items()}))  # fmt: skip
+    small = ({k: v[:200] for k, v in held_out.items()}, {k: v[:600] for k, v in fit.items()})
+    monkeypatch.setattr(tool, "verification_sets", lambda drawn=None: small)
 
     def args(out):
         return tool.parse_args(["--data", str(data), "--out", str(out), "--set", "epochs=3", "--set", "batch_size=32",
@@ -150,3 +151,25 @@ def test_resetting_the_latent_heads_draws_only_them_afresh_and_drops_their_adam_
     assert {id(p) for p in training.optimiser.state} == {id(p) for p in training.net.parameters()} - heads
     training.run_epoch()  # Adam starts their moments again
     assert len(training.optimiser.state) == len(list(training.net.parameters()))
+
+
+def test_the_verification_renders_are_drawn_as_the_training_images_were(tmp_path):
+    from imgep.datasets import write_dataset
+    from imgep.envs import make_env
+    from imgep.formats.dataset import load_dataset
+
+    tool = load_tool()
+    default, small = tmp_path / "default.npz", tmp_path / "small.npz"
+    write_dataset(default, make_env("arm2balls"), 8, 0)
+    write_dataset(small, make_env("arm2balls", {"ball_render_radius": 0.1}), 8, 0)
+    assert tool.drawn_differently(load_dataset(default)[1]) == {}
+    drawn = tool.drawn_differently(load_dataset(small)[1])
+    assert drawn == {"ball_render_radius": 0.1}
+    (held_out, fit), (plain, _) = tool.verification_sets(drawn), tool.verification_sets()
+    assert np.array_equal(held_out["ball"], plain["ball"]) and len(fit["images"]) == 5000
+
+    def lit(images: np.ndarray) -> np.ndarray:  # (N,) pixels drawn in each image
+        return (images > 0).any(axis=-1).sum(axis=(1, 2))
+
+    assert (lit(held_out["images"]) <= lit(plain["images"])).all()  # the smaller ball, at the same positions
+    assert lit(held_out["images"]).mean() < 0.8 * lit(plain["images"]).mean()

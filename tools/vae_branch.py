@@ -80,7 +80,8 @@ def redraw_latents(training, latents: list[int]) -> None:
 
 
 def load_training(args: argparse.Namespace):
-    """The Training of the kept state, restored (its identity checked against the dataset's images)."""
+    """The Training of the kept state, restored (its identity checked against the dataset's images); its validation
+    images; and the environment constants the dataset was drawn with that differ from the defaults."""
     from imgep.formats.dataset import load_dataset
     from imgep.formats.training import TrainingCheckpoints
     from imgep.vae import Training, VAEConfig
@@ -91,7 +92,8 @@ def load_training(args: argparse.Namespace):
     except (OSError, ValueError, KeyError) as error:
         raise SystemExit(f"error: --state {args.state}: not a readable kept training state ({error})") from None
     identity = meta["identity"]
-    images = load_dataset(args.data)[0]["images"]
+    arrays, data_meta = load_dataset(args.data)
+    images = arrays["images"]
     train, validation = images[: args.train], images[args.train : args.train + args.validation]
     training = Training(train, VAEConfig.from_dict(identity["config"]), seed=identity["seed"], validation=validation)
     checkpoints = TrainingCheckpoints(args.state.parent, 1, resume=True)
@@ -99,7 +101,7 @@ def load_training(args: argparse.Namespace):
         raise SystemExit(f"error: --state {args.state}: expected a file named seed-{training.seed}.npz")
     if not checkpoints.restore(training):
         raise SystemExit(f"error: --state {args.state}: no state kept there")
-    return training, validation
+    return training, validation, vae_robustness.drawn_differently(data_meta)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -108,7 +110,7 @@ def main(argv: list[str] | None = None) -> None:
     from imgep.formats.training import TrainingCheckpoints
 
     args = parse_args(argv)
-    training, validation = load_training(args)
+    training, validation, drawn = load_training(args)
     start, step0 = training.epoch, training.step
     redrawn = None
     if args.redraw_beyond is not None:
@@ -120,7 +122,7 @@ def main(argv: list[str] | None = None) -> None:
                                           capacity_steps=int(steps), epochs=start + args.epochs, **beta)  # fmt: skip
     training.__dict__.pop("identity", None)  # the kept states from here on are the branch's, with its config
     kept = TrainingCheckpoints(Path(f"{args.out}.state"), 1, resume=False)
-    held_out, fit = vae_robustness.verification_sets()
+    held_out, fit = vae_robustness.verification_sets(drawn)
     while training.epoch < start + args.epochs:
         training.run_epoch()
         if (training.epoch - start) % args.score_every and training.epoch < start + args.epochs:
@@ -135,6 +137,8 @@ def main(argv: list[str] | None = None) -> None:
             "wall_seconds": time.perf_counter() - training.started,
             **vae_robustness.score(training.snapshot(), held_out, fit),
         }  # fmt: skip
+        if drawn:
+            row["drawn"] = drawn
         with open(args.out, "a") as f:
             f.write(json.dumps(row) + "\n")
         kept.save(training, force=True)

@@ -81,12 +81,25 @@ def recipe_config(args: argparse.Namespace):
     return preset(args.preset, **overrides), name
 
 
-def verification_sets() -> tuple[dict, dict]:
-    """Notebook 02's renders with known positions: 1,000 held-out (seed 1) and 5,000 to fit read-outs (seed 2)."""
-    from imgep.envs.arm2balls import Arm2Balls, uniform_dataset
+def verification_sets(drawn: dict | None = None) -> tuple[dict, dict]:
+    """Notebook 02's renders with known positions: 1,000 held-out (seed 1) and 5,000 to fit read-outs (seed 2),
+    drawn with the environment constants ``drawn`` (those of the training images that differ from the defaults)."""
+    from imgep.envs import make_env
+    from imgep.envs.arm2balls import uniform_dataset
 
-    held_out = uniform_dataset(Arm2Balls(), 1000, np.random.default_rng(1))
-    return held_out, uniform_dataset(Arm2Balls(), 5000, np.random.default_rng(2))
+    env = make_env("arm2balls", drawn)
+    return uniform_dataset(env, 1000, np.random.default_rng(1)), uniform_dataset(env, 5000, np.random.default_rng(2))
+
+
+def drawn_differently(meta: dict) -> dict:
+    """The environment constants a dataset's images were made with that differ from the defaults ({}: none)."""
+    from dataclasses import asdict
+
+    from imgep.envs.arm2balls import Arm2BallsConfig
+
+    default = asdict(Arm2BallsConfig())
+    given = {k: tuple(v) if isinstance(v, list) else v for k, v in meta.get("env_config", {}).items()}
+    return {k: v for k, v in given.items() if k in default and v != default[k]}
 
 
 def score(model, held_out: dict, fit: dict) -> dict:
@@ -120,9 +133,10 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
 
     config, name = recipe_config(args)
     config = dataclasses.replace(config, threads=threads)
-    images = load_dataset(args.data)[0]["images"]
+    arrays, meta = load_dataset(args.data)
+    images, drawn = arrays["images"], drawn_differently(meta)
     train, validation = images[: args.train], images[args.train : args.train + args.validation]
-    held_out, fit = verification_sets()
+    held_out, fit = verification_sets(drawn)
     epochs = sorted(set(args.score_epochs or [config.epochs]))
     config = dataclasses.replace(config, epochs=max(config.epochs, epochs[-1]))
     pin = os.environ.get("IMGEP_PIN_NUMERICS", "")
@@ -144,10 +158,15 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
             }  # fmt: skip
             if training.resumed_at:
                 row["resumed_at"] = training.resumed_at
+            if drawn:  # the verification renders are drawn as the training images were
+                row["drawn"] = drawn
             if training.epoch == epochs[-1]:
                 from imgep.numerics import numerics_platform
+                from imgep.vae import _training_settings
 
-                row["numerics"] = numerics_platform(torch=True)["key"]
+                with _training_settings(threads):  # the keys name the training's thread count, not this process's
+                    row["numerics"] = numerics_platform(torch=True)["key"]
+                row["learned_key"] = training.identity["numerics"]
                 row["complete"] = True
             with open(args.out, "a") as f:
                 f.write(json.dumps(row) + "\n")
