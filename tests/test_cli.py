@@ -317,6 +317,19 @@ def test_train_vae_interrupted_resumes_to_the_uninterrupted_model(tmp_path):
     assert nothing.returncode == 2 and "--resume: " in nothing.stderr and "no state of an interrupted" in nothing.stderr
 
 
+def test_a_dataset_is_drawn_with_the_environment_constants_given(tmp_path):
+    from imgep.envs import make_env
+    from imgep.formats.dataset import load_dataset
+
+    done = imgep("dataset", "--n", 20, "--seed", 3, "--ball-render-radius", 0.1, "--out", tmp_path / "small.npz")
+    assert done.returncode == 0, done.stderr
+    arrays, meta = load_dataset(tmp_path / "small.npz")
+    assert meta["env_config"]["ball_render_radius"] == 0.1 and meta["env_config"]["distractor_render_radius"] == 0.15
+    expected = make_env("arm2balls", {"ball_render_radius": 0.1}).observation_dataset(20, 3)[1]
+    np.testing.assert_array_equal(arrays["images"], expected["images"])
+    assert not np.array_equal(arrays["images"], make_env("arm2balls").observation_dataset(20, 3)[1]["images"])
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -329,6 +342,14 @@ def test_train_vae_interrupted_resumes_to_the_uninterrupted_model(tmp_path):
         (["train-vae", "--data", "{tmp}/floats.npz", "--out", "{tmp}/m.npz"], "dtype float64, expected (N, 64, 64, 3)"),
         (["dataset", "--n", "0", "--out", "{tmp}/d.npz"], "argument --n: must be a positive integer"),
         (["dataset", "--n", "5", "--out", "{tmp}/junk.npz"], "junk.npz: already exists"),
+        (
+            ["dataset", "--n", "5", "--ball-render-radius", "0", "--out", "{tmp}/m.npz"],
+            "--ball-render-radius 0.0: must be",
+        ),
+        (
+            ["dataset", "--env", "ergojr-sim", "--object-size", "0.2", "--out", "{tmp}/m.npz"],
+            "not a constant of environ",
+        ),
     ],
 )
 def test_bad_model_and_dataset_inputs(tmp_path, args, message):

@@ -81,6 +81,8 @@ def build_parser() -> Parser:
     ds.add_argument("--seed", type=int_arg, default=0)
     ds.add_argument("--out", type=Path, required=True, help="dataset file to write (.npz)")
     ds.add_argument("--overwrite", action="store_true")
+    add_setting_flags(ds.add_argument_group("environment constants (default: the environment's)"),
+                      [envs.environment_class(name).Config for name in envs.names()], skip=set())  # fmt: skip
 
     tv = sub.add_parser("train-vae", help="train a VAE or β-VAE on a dataset and save the model file")
     tv.add_argument("--data", type=Path, required=True, help="dataset file from `imgep dataset`")
@@ -207,18 +209,26 @@ def build_parser() -> Parser:
     return parser
 
 
-def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
-    """The environment's constants and the explore config; a bad value becomes a UsageError naming its flag."""
-    algorithm = get_algorithm(args.algo)
+def env_config_from_args(args: argparse.Namespace, reserved: frozenset[str] = frozenset()) -> dict:
+    """Environment ``args.env``'s constants: its defaults with the flags given. A constant of another environment,
+    or a bad value, becomes a UsageError naming its flag; ``reserved`` names the flags another config owns."""
     env_cls = envs.environment_class(args.env)
-    env_names = envs.settings(args.env)
-    explorer_names = {f.name for f in fields(ExploreConfig)}  # a flag both configs have is the explorer's
-    all_env = set().union(*map(envs.settings, envs.names())) - explorer_names
-    foreign = sorted(n for n in all_env - env_names if getattr(args, n, None) is not None)
+    others = set().union(*map(envs.settings, envs.names())) - envs.settings(args.env) - reserved
+    foreign = sorted(n for n in others if getattr(args, n, None) is not None)
     if foreign:
         raise UsageError(f"--{foreign[0].replace('_', '-')}: not a constant of environment {args.env}")
     try:
-        env_config = dataclasses.asdict(env_cls.Config(**given(args, env_cls.Config)))
+        return dataclasses.asdict(env_cls.Config(**given(args, env_cls.Config)))
+    except SettingError as exc:
+        raise setting_flag(exc) from None
+
+
+def configs_from_args(args: argparse.Namespace) -> tuple[dict, ExploreConfig]:
+    """The environment's constants and the explore config; a bad value becomes a UsageError naming its flag."""
+    algorithm = get_algorithm(args.algo)
+    explorer = frozenset(f.name for f in fields(ExploreConfig))  # a flag both configs have is the explorer's
+    env_config = env_config_from_args(args, reserved=explorer)
+    try:
         explore = algorithm.explore_config(args.episodes, **given(args, ExploreConfig, {"episodes"}))
     except SettingError as exc:
         raise setting_flag(exc) from None
@@ -274,7 +284,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
     refuse_existing(args.out, args.overwrite)
     try:
-        meta = write_dataset(args.out, envs.make_env(args.env), args.n, args.seed)
+        meta = write_dataset(args.out, envs.make_env(args.env, env_config_from_args(args)), args.n, args.seed)
     except SettingError as exc:
         raise setting_flag(exc) from None
     print(f"{args.n} observations (seed {args.seed}), fingerprint {meta['fingerprint'][:12]} -> {args.out}")

@@ -177,6 +177,10 @@ def test_bad_configuration_and_inputs():
         Arm2BallsConfig(object_size=0)
     with pytest.raises(SettingError, match=r"^controller 'pid': choose one of dmp, rbf$"):
         Arm2BallsConfig(controller="pid")
+    with pytest.raises(SettingError, match=r"^ball_render_radius -0.1: must be > 0$"):
+        Arm2BallsConfig(ball_render_radius=-0.1)
+    with pytest.raises(SettingError, match=r"^distractor_render_radius nan: must be > 0$"):
+        Arm2BallsConfig(distractor_render_radius=float("nan"))
     assert issubclass(SettingError, ValueError)
     env = Arm2Balls()
     with pytest.raises(RuntimeError, match=r"call seed\(\) before"):

@@ -50,6 +50,8 @@ class Arm2BallsConfig:
                 "distractor_noise": (self.distractor_noise >= 0, "must be >= 0"),
                 "distractor_bound": (self.distractor_bound > 0, "must be > 0"),
                 "n_steps": (self.n_steps > 0, "must be a positive integer"),
+                "ball_render_radius": (self.ball_render_radius > 0, "must be > 0"),
+                "distractor_render_radius": (self.distractor_render_radius > 0, "must be > 0"),
                 "link_lengths": (len(self.link_lengths) > 0 and min(self.link_lengths) > 0, "must all be > 0"),
                 "controller": (self.controller in CONTROLLERS, f"choose one of {', '.join(CONTROLLERS)}"),
             },
