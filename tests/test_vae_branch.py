@@ -83,13 +83,17 @@ def test_a_branch_goes_on_from_the_kept_state_with_its_schedule(tmp_path, monkey
     assert [r["epoch"] for r in same] == [4] and same[0]["branched_at"]["epoch"] == 2
     assert same[0]["validation"] == whole[-1]["validation"] and same[0]["kl_per_latent"] == whole[-1]["kl_per_latent"]
     flags[flags.index("--capacity") + 1 : flags.index("--capacity") + 4] = ["6", "2", "40"]
-    branch.main([*flags, "--beta", "50", "--redraw-beyond", "1", "--out", str(tmp_path / "b.jsonl")])
+    branch.main([*flags, "--beta", "50", "--lr", "3e-4", "--redraw-beyond", "1", "--out", str(tmp_path / "b.jsonl")])
     (row,) = robustness.read_rows(tmp_path / "b.jsonl")
     config = row["config"]
-    assert (config["beta"], config["capacity_start"], config["capacity_max"]) == (50.0, 6.0, 2.0)
+    assert (config["beta"], config["capacity_start"], config["capacity_max"], config["lr"]) == (50.0, 6.0, 2.0, 3e-4)
     assert config["pretrain_steps"] == row["branched_at"]["step"] == 4 and row["step"] == 8
     weight = 50 * anneal_factor(8, 3130)  # the recipe's KL warm-up still under way
     assert kl_schedule(row["step"], VAEConfig.from_dict(config)) == (weight, pytest.approx(6 - 4 * 4 / 40))
     assert isinstance(row["redrawn"], list) and row["validation"] != same[0]["validation"]
     kept = json.loads(str(np.load(tmp_path / "b.jsonl.state" / "seed-3.npz")["meta"][()]))
     assert kept["identity"]["config"] == config  # the branch's state, to branch again from
+    lr_only = tmp_path / "lr.jsonl"  # the rate is the one Adam steps with: another rate, other weights
+    branch.main([*flags[: flags.index("--capacity")], "--capacity", "0", "0", "1", "--epochs", "2", "--score-every",
+                 "2", "--lr", "1e-2", "--out", str(lr_only)])  # fmt: skip
+    assert robustness.read_rows(lr_only)[0]["validation"] != same[0]["validation"]

@@ -5,7 +5,8 @@
 
 The state is one that ``tools/vae_robustness.py`` keeps every epoch (copy it: that tool overwrites it, and drops it
 when its training completes). From the state's step on, the capacity goes linearly from C0 to C1 over STEPS steps,
-then is held (the config records this as ``pretrain_steps`` = the state's step); ``--beta`` may replace β.
+then is held (the config records this as ``pretrain_steps`` = the state's step); ``--beta`` may replace β and
+``--lr`` Adam's learning rate (its moments are kept).
 ``--redraw-beyond K`` (an experiment on how latents are recruited) first draws afresh every active latent (held-out
 KL of at least 0.1 nat) but the K of largest held-out KL: their encoder outputs (mean and log-variance) and their
 decoder inputs, PyTorch's rule, with those entries' Adam moments zeroed. The choice reads images only. Every
@@ -43,6 +44,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--recipe", required=True, help="the name of this branch in the tables")
     p.add_argument("--capacity", nargs=3, type=float, required=True, metavar=("C0", "C1", "STEPS"))
     p.add_argument("--beta", type=float, help="replace the state's β")
+    p.add_argument("--lr", type=float, help="replace the state's Adam learning rate")
     p.add_argument("--epochs", type=int, required=True, help="epochs to train after the state's")
     p.add_argument("--score-every", type=int, default=5)
     p.add_argument("--redraw-beyond", type=int, metavar="K", help="draw afresh the active latents but the K largest")
@@ -117,9 +119,11 @@ def main(argv: list[str] | None = None) -> None:
         redrawn = latents_beyond(training.snapshot().kl_per_latent(validation), args.redraw_beyond)
         redraw_latents(training, redrawn)
     c0, c1, steps = args.capacity
-    beta = {} if args.beta is None else {"beta": args.beta}
+    given = {k: v for k, v in (("beta", args.beta), ("lr", args.lr)) if v is not None}
     training.config = dataclasses.replace(training.config, pretrain_steps=step0, capacity_start=c0, capacity_max=c1,
-                                          capacity_steps=int(steps), epochs=start + args.epochs, **beta)  # fmt: skip
+                                          capacity_steps=int(steps), epochs=start + args.epochs, **given)  # fmt: skip
+    for group in training.optimiser.param_groups:  # the restored optimiser kept the state's rate
+        group["lr"] = training.config.lr
     training.__dict__.pop("identity", None)  # the kept states from here on are the branch's, with its config
     kept = TrainingCheckpoints(Path(f"{args.out}.state"), 1, resume=False)
     held_out, fit = vae_robustness.verification_sets(drawn)
