@@ -6,8 +6,10 @@
 Each training trains on the dataset's first ``--train`` images and records, after each epoch, the held-out loss on
 the next ``--validation`` images (images only: the label-free signal a build selects by). At each scored epoch it
 verifies the goal space as notebook 02 does, on renders with known positions (1,000 held-out renders of seed 1,
-position read-outs fitted on 5,000 of seed 2): the share of images in which each object is redrawn, each position's
-R² from all latents, the per-latent KL and ``goal_space_check``. One JSON line per scored epoch goes to ``--out``; a
+position read-outs fitted on 5,000 of seed 2), drawn with the environment constants of the dataset's images (a
+dataset made with ``imgep dataset --ball-render-radius 0.1`` is verified on renders of that ball): the share of
+images in which each object is redrawn, each position's R² from all latents, the per-latent KL and
+``goal_space_check``. One JSON line per scored epoch goes to ``--out``; a
 training already complete there is not run again, and one interrupted goes on from the state it keeps every epoch
 (``<out>.training/``), so an interrupted search resumes to the same rows. Trainings run as subprocesses, as many at
 once as ``--jobs`` cores allow (a training with 2 threads takes 2). ``--pin`` pins torch's kernels for the
