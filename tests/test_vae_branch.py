@@ -63,7 +63,11 @@ def test_a_branch_goes_on_from_the_kept_state_with_its_schedule(tmp_path, monkey
     data, out = tmp_path / "d.npz", tmp_path / "run.jsonl"
     assert imgep(["dataset", "--n", "80", "--seed", "0", "--out", str(data)]) == 0
     held_out, fit = robustness.verification_sets()
-    small = lambda drawn=None: ({k: v[:200] for k, v in held_out.items()}, {k: v[:600] for k, v in fit.items()})  # noqa: E731
+    fewer = ({k: v[:200] for k, v in held_out.items()}, {k: v[:600] for k, v in fit.items()})
+
+    def small(drawn=None):
+        return fewer
+
     monkeypatch.setattr(robustness, "verification_sets", small)
     monkeypatch.setattr(branch.vae_robustness, "verification_sets", small)
     args = robustness.parse_args(["--data", str(data), "--out", str(out), "--set", "epochs=4", "--set", "batch_size=32",

@@ -3,22 +3,21 @@
     .venv/bin/python tools/vae_robustness.py --data DATASET --out results.jsonl --preset vae \\
         --set init=pytorch-2018 --seeds 0 1 2 3 4 --threads 1 2 --score-epochs 10 15 20 --jobs 2
 
-Each training trains on the dataset's first ``--train`` images and records, after each epoch, the held-out loss on
-the next ``--validation`` images (images only: the label-free signal a build selects by). At each scored epoch it
-verifies the goal space as notebook 02 does, on renders with known positions (1,000 held-out renders of seed 1,
-position read-outs fitted on 5,000 of seed 2), drawn with the environment constants of the dataset's images (a
-dataset made with ``imgep dataset --ball-render-radius 0.1`` is verified on renders of that ball): the share of
-images in which each object is redrawn, each position's R² from all latents, the per-latent KL and
-``goal_space_check``. One JSON line per scored epoch goes to ``--out``; a
-training already complete there is not run again, and one interrupted goes on from the state it keeps every epoch
-(``<out>.training/``), so an interrupted search resumes to the same rows. Trainings run as subprocesses, as many at
-once as ``--jobs`` cores allow (a training with 2 threads takes 2). ``--pin`` pins torch's kernels for the
-subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind. ``--reset-heads E`` (an experiment on how
-latents are recruited) draws the latent layers afresh after epoch E (``reset_latent_heads``). ``--table`` prints the
-markdown table of ``--out`` and exits (``--latents``: how each training's per-latent KL and latent groups evolve);
-``--selection K`` prints instead what the build's rule (``imgep train-vae --candidates K --select-epoch E``) keeps
-from the trainings there: for each first seed s, the candidate of seeds s to s+K-1 with the lowest held-out loss at
-epoch E, and how that model verifies at its last scored epoch.
+Each training trains on the dataset's first ``--train`` images and records, after each epoch, the held-out loss on the
+next ``--validation`` images (images only: the label-free signal a build selects by). At each scored epoch it verifies
+the goal space as notebook 02 does, on renders with known positions (1,000 held-out renders of seed 1, position
+read-outs fitted on 5,000 of seed 2), drawn with the environment constants of the dataset's images (a dataset made with
+``imgep dataset --ball-render-radius 0.1`` is verified on renders of that ball): the share of images in which each
+object is redrawn, each position's R² from all latents, the per-latent KL and ``goal_space_check``. One JSON line per
+scored epoch goes to ``--out``; a training already complete there is not run again, and one interrupted goes on from the
+state it keeps every epoch (``<out>.training/``), so an interrupted search resumes to the same rows. Trainings run as
+subprocesses, as many at once as ``--jobs`` cores allow (a training with 2 threads takes 2). ``--pin`` pins torch's
+kernels for the subprocesses (``IMGEP_PIN_NUMERICS``), to emulate another CPU kind. ``--reset-heads E`` (an experiment
+on how latents are recruited) draws the latent layers afresh after epoch E (``reset_latent_heads``). ``--table`` prints
+the markdown table of ``--out`` and exits (``--latents``: how each training's per-latent KL and latent groups evolve);
+``--selection K`` prints instead what the build's rule (``imgep train-vae --candidates K --select-epoch E``) keeps from
+the trainings there: for each first seed s, the candidate of seeds s to s+K-1 with the lowest held-out loss at epoch E,
+and how that model verifies at its last scored epoch.
 """
 
 from __future__ import annotations
