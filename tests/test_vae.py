@@ -142,7 +142,7 @@ def test_kl_divergence():
 def test_presets():
     recipe = vae.preset("vae")
     assert (recipe.batch_size, recipe.lr, recipe.precision, recipe.output_bias_init) == (32, 1e-3, "float32", False)
-    assert (recipe.init, recipe.anneal_steps, recipe.epochs) == ("pytorch-2018", 3130, 30)  # the robust recipe
+    assert (recipe.init, recipe.anneal_steps, recipe.epochs) == ("pytorch-2018", 3130, 40)  # the robust recipe
     assert vae.preset("vae", epochs=2).epochs == 2
     beta = vae.preset("betavae", epochs=3)
     assert (beta.beta, beta.epochs) == (4.0, 3) and beta.capacity_max > 0 and beta.capacity_steps > 1

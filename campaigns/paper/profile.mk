@@ -3,10 +3,10 @@
 # among VAE_CANDIDATES trainings (seeds 0, 1, ...) by its held-out loss
 DATASET_N := 11000
 VALIDATION_N := 1000
-VAE_EPOCHS := 30
+VAE_EPOCHS := 40
 VAE_CANDIDATES := 2
 # compared at the end of the KL warm-up (10 epochs of 10,000 images): in the README's robustness table the choice there
-# keeps a passing model for every pair of consecutive seeds, and the build trains 40 epochs, not 60
+# keeps a passing model for every pair of consecutive seeds, and the build trains 50 epochs, not 80
 VAE_SELECT_EPOCH := 10
 BETAVAE_EPOCHS := 40
 CAMPAIGNS := sim sim-rbf

@@ -191,18 +191,19 @@ class VAEConfig:
 
 # The training recipes, settled by the recipe search in the README ("Learned goal spaces"), measured on 1,000
 # held-out renders after training on 10,000 uniform renders.
-# 'vae': Adam lr 1e-3 on batches of 32 for 30 epochs, in float32, from the initialisation of the authors' PyTorch
+# 'vae': Adam lr 1e-3 on batches of 32 for 40 epochs, in float32, from the initialisation of the authors' PyTorch
 # (2018) and with a KL warm-up over the first 3,130 steps (10 epochs of 10,000 images). Without the warm-up the
 # network sits on the mean-image plateau for 5 epochs or more; with it, it draws the ball within 5 epochs, and the
-# distractor by epoch 10 to 15 on most seeds, by epoch 25 to 30 on the others (README, "The training recipes": at 20
-# epochs seed 0 still drew the ball alone at 1 and 2 threads). A build still trains two candidates and keeps the
-# lower held-out loss, so that a training stuck on the ball is never used silently.
+# distractor by epoch 10 to 15 on most seeds, by epoch 25 to 40 on the others (README, "The training recipes": at
+# 30 epochs four trainings at torch's portable kernels still fell short of the distractor; at 40 all twenty of
+# seeds 0-4 x threads 1, 2 x both kernel kinds pass). A build still trains two candidates and keeps the lower
+# held-out loss, so that a training stuck on the ball is never used silently.
 # 'betavae': β = 4 with a capacity ramp to C_max = 13 nats over 10,000 steps (about the 12-13 nats of the
 # authors' β-VAE) and a KL warm-up over the same 10,000 steps, 40 epochs: both objects are redrawn on seeds 0 to 2,
 # but on entangled latents; no β-VAE recipe tried (β 4 to 30, capacities 8 to 25 nats, ramps, warm-ups, a plain-VAE
 # phase then a shrinking capacity) carried the two objects on separate latents.
 PRESETS: dict[str, VAEConfig] = {
-    "vae": VAEConfig(batch_size=32, epochs=30, init="pytorch-2018", anneal_steps=3130),
+    "vae": VAEConfig(batch_size=32, epochs=40, init="pytorch-2018", anneal_steps=3130),
     "betavae": VAEConfig(
         beta=4.0, capacity_max=13.0, capacity_steps=10000, anneal_steps=10000, batch_size=32, epochs=40
     ),  # fmt: skip
