@@ -17,10 +17,18 @@ def imgep(*args, timeout=120):
     )
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def interrupted_once(*args, written):
-    """Run ``imgep ARGS``, send it a Ctrl-C (SIGINT) once the file ``written`` exists; (exit code, stderr)."""
+    """Run ``imgep ARGS``, send it a Ctrl-C (SIGINT) once the file ``written`` exists; (exit code, stderr).
+
+    The command starts with SIGINT at its default action: a suite launched in the background (``nohup ... &``)
+    inherits SIGINT ignored, and Python then never raises KeyboardInterrupt, so the command would run to its end.
+    """
     proc = subprocess.Popen([sys.executable, "-m", "imgep", *map(str, args)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)  # fmt: skip
+                            stderr=subprocess.PIPE, text=True, preexec_fn=_default_sigint)  # fmt: skip
     deadline = time.monotonic() + 60
     while not written.exists() and time.monotonic() < deadline:
         time.sleep(0.01)
