@@ -25,6 +25,7 @@ def test_the_latents_beyond_the_largest_are_the_active_ones_largest_first():
     assert tool.latents_beyond(kl, 3) == [6, 0, 9]
     assert tool.latents_beyond(kl, 0) == [8, 4, 3, 6, 0, 9]
     assert tool.latents_beyond(kl, 10) == []
+    assert tool.dead_latents(kl) == [1, 2, 5, 7]
 
 
 def test_redrawing_latents_changes_only_their_weights_and_zeroes_their_adam_moments():
@@ -101,3 +102,9 @@ def test_a_branch_goes_on_from_the_kept_state_with_its_schedule(tmp_path, monkey
     branch.main([*flags[: flags.index("--capacity")], "--capacity", "0", "0", "1", "--epochs", "2", "--score-every",
                  "2", "--lr", "1e-2", "--out", str(lr_only)])  # fmt: skip
     assert robustness.read_rows(lr_only)[0]["validation"] != same[0]["validation"]
+    dead = tmp_path / "dead.jsonl"  # two epochs in, the KL warm-up has every latent shut: all drawn afresh
+    branch.main([*flags, "--redraw-dead", "--out", str(dead)])
+    (row,) = robustness.read_rows(dead)
+    kl = training.snapshot().kl_per_latent(images[64:80])
+    assert row["redrawn"] == branch.dead_latents(kl) == list(range(10))
+    assert row["validation"] != same[0]["validation"]

@@ -9,7 +9,8 @@ then is held (the config records this as ``pretrain_steps`` = the state's step);
 ``--lr`` Adam's learning rate (its moments are kept).
 ``--redraw-beyond K`` (an experiment on how latents are recruited) first draws afresh every active latent (held-out
 KL of at least 0.1 nat) but the K of largest held-out KL: their encoder outputs (mean and log-variance) and their
-decoder inputs, PyTorch's rule, with those entries' Adam moments zeroed. The choice reads images only. Every
+decoder inputs, PyTorch's rule, with those entries' Adam moments zeroed; ``--redraw-dead`` draws afresh the latents
+below that KL (the ones a trained code has shut). The choice reads images only. Every
 ``--score-every`` epochs one JSON line in ``tools/vae_robustness.py``'s format goes to ``--out`` (with
 ``branched_at`` and ``redrawn``), and the state is kept in ``<out>.state/seed-S.npz`` to branch again from.
 """
@@ -48,6 +49,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--epochs", type=int, required=True, help="epochs to train after the state's")
     p.add_argument("--score-every", type=int, default=5)
     p.add_argument("--redraw-beyond", type=int, metavar="K", help="draw afresh the active latents but the K largest")
+    p.add_argument("--redraw-dead", action="store_true", help="draw afresh the latents below 0.1 nat")
     return p.parse_args(argv)
 
 
@@ -56,6 +58,11 @@ def latents_beyond(kl: np.ndarray, keep: int) -> list[int]:
     first (the order they are drawn in)."""
     order = np.argsort(-np.asarray(kl))
     return [int(j) for j in order[keep:] if kl[j] >= ACTIVE_KL]
+
+
+def dead_latents(kl: np.ndarray) -> list[int]:
+    """The latents with held-out KL ``kl`` (L,) below ACTIVE_KL, in index order."""
+    return [int(j) for j in np.flatnonzero(np.asarray(kl) < ACTIVE_KL)]
 
 
 def redraw_latents(training, latents: list[int]) -> None:
@@ -115,8 +122,10 @@ def main(argv: list[str] | None = None) -> None:
     training, validation, drawn = load_training(args)
     start, step0 = training.epoch, training.step
     redrawn = None
-    if args.redraw_beyond is not None:
-        redrawn = latents_beyond(training.snapshot().kl_per_latent(validation), args.redraw_beyond)
+    if args.redraw_beyond is not None or args.redraw_dead:
+        kl = training.snapshot().kl_per_latent(validation)
+        redrawn = latents_beyond(kl, args.redraw_beyond) if args.redraw_beyond is not None else []
+        redrawn += dead_latents(kl) if args.redraw_dead else []
         redraw_latents(training, redrawn)
     c0, c1, steps = args.capacity
     given = {k: v for k, v in (("beta", args.beta), ("lr", args.lr)) if v is not None}
