@@ -1,0 +1,15 @@
+"""tools/latent_roles.py: the per-latent reading of a model on renders with known positions."""
+
+from test_diagnostics import MixedModel, PositionModel, positions_and_images
+from test_vae_branch import load_tool
+
+
+def test_the_report_gives_each_latents_object_and_the_separate_check():
+    tool = load_tool("latent_roles")
+    fit, held_out = positions_and_images(600, 1), positions_and_images(300, 2)
+    head, *latents = tool.report(PositionModel(), held_out, fit)
+    assert head.startswith("own R² ball 1.00, distractor 1.00; cross R² ball ") and head.endswith("separate: yes")
+    assert [line.split(":")[0] for line in latents] == ["latent 0", "latent 1", "latent 2", "latent 3", "latent 5"]
+    assert [line.rsplit(" ", 1)[1] for line in latents] == ["ball", "ball", "distractor", "distractor", "nothing"]
+    head, *_ = tool.report(MixedModel(), held_out, fit)
+    assert head.endswith("separate: no")

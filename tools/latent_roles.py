@@ -1,0 +1,61 @@
+"""What each latent of a kept VAE training state carries: the per-latent reading of the β-VAE schedules in the README.
+
+    .venv/bin/python tools/latent_roles.py --state BRANCH.jsonl.state/seed-1.npz --data DATASET
+
+The state is one that ``tools/vae_robustness.py`` or ``tools/vae_branch.py`` keeps (it is read, never written).
+On notebook 02's renders with known positions (``tools/vae_robustness.verification_sets``), drawn as the dataset's
+images were, it prints each object's position R² from its own group of latents and from the other's (the
+separate-latents check: ``imgep.diagnostics.goal_space_content``), then one line per latent of at least 0.1 nat:
+its held-out KL, the shares of its variance that each object's position explains, and the object it follows
+(``imgep.diagnostics.latent_roles``). The positions verify a model; nothing here chooses one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import imgep  # noqa: F401 (first: importing imgep pins torch's kernels, IMGEP_PIN_NUMERICS, before torch loads)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import vae_branch  # noqa: E402
+import vae_robustness  # noqa: E402
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--state", type=Path, required=True, help="a kept training state (seed-S.npz)")
+    p.add_argument("--data", type=Path, required=True, help="the dataset the state was trained on")
+    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
+    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+    return p.parse_args(argv)
+
+
+def report(model, held_out: dict, fit: dict) -> list[str]:
+    """The lines printed for a model: own and cross R² of each object, then its latents of largest KL first."""
+    from imgep.diagnostics import goal_space_content, latent_roles
+
+    content = goal_space_content(model, fit, held_out)
+    own, cross = content["own_r2"], content["cross_r2"]
+    lines = [f"own R² ball {own['ball']:.2f}, distractor {own['distractor']:.2f}; "
+             f"cross R² ball {cross['ball']:.2f}, distractor {cross['distractor']:.2f}; "
+             f"separate: {'yes' if content['separate'] else 'no'}"]  # fmt: skip
+    roles = latent_roles(model, held_out["images"], held_out["ball"], held_out["distractor"], min_kl=0.1)
+    for r in sorted(roles, key=lambda r: -r["kl"]):
+        if r["kl"] >= vae_branch.ACTIVE_KL:
+            lines.append(f"latent {r['latent']}: KL {r['kl']:.2f}, ball R² {r['ball_r2']:.2f}, "
+                         f"distractor R² {r['distractor_r2']:.2f}, follows {r['follows']}")  # fmt: skip
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    training, _, drawn = vae_branch.load_training(args)
+    held_out, fit = vae_robustness.verification_sets(drawn)
+    print(f"{args.state}: epoch {training.epoch}, step {training.step}")
+    print("\n".join(report(training.snapshot(), held_out, fit)))
+
+
+if __name__ == "__main__":
+    main()
