@@ -57,7 +57,6 @@ def test_redrawing_latents_changes_only_their_weights_and_zeroes_their_adam_mome
 
 def test_a_branch_goes_on_from_the_kept_state_with_its_schedule(tmp_path, monkeypatch):
     from imgep.cli import main as imgep
-    from imgep.formats.training import TrainingCheckpoints
     from imgep.vae import Training, VAEConfig, anneal_factor, kl_schedule, preset
 
     robustness, branch = load_tool("vae_robustness"), load_tool("vae_branch")
@@ -80,7 +79,10 @@ def test_a_branch_goes_on_from_the_kept_state_with_its_schedule(tmp_path, monkey
     training = Training(images[:64], config, seed=3, validation=images[64:80])
     training.run_epoch()
     training.run_epoch()
-    TrainingCheckpoints(state.parent, 1, resume=False).save(training, force=True)
+    start = ["--data", str(data), "--seed", "3", "--epochs", "2", "--train", "64", "--validation", "16"]
+    load_tool("vae_start").main([*start, "--out", str(state.parent)])  # the state vae_branch starts from
+    with pytest.raises(SystemExit, match="a state is kept there already"):
+        load_tool("vae_start").main([*start, "--out", str(state.parent)])
     flags = ["--state", str(state), "--data", str(data), "--train", "64", "--validation", "16", "--recipe", "b",
              "--capacity", "0", "0", "1", "--epochs", "2", "--score-every", "2"]  # fmt: skip
     branch.main([*flags, "--out", str(tmp_path / "same.jsonl")])  # no capacity, β 1: the training's own epochs

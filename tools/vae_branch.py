@@ -1,4 +1,4 @@
-"""Go on from a kept VAE training state with another capacity schedule: the β-VAE schedules K, M and N of the README.
+"""Go on from a kept VAE training state with another capacity schedule: the README's β-VAE schedules K and M on.
 
     .venv/bin/python tools/vae_branch.py --state RUN.jsonl.training/<hash>/seed-1.npz --data DATASET \\
         --out branch.jsonl --recipe "H's state at epoch 210, ..." --capacity 25 12 6260 --epochs 40 --score-every 5
