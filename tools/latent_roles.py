@@ -25,10 +25,7 @@ import vae_robustness  # noqa: E402
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--state", type=Path, required=True, help="a kept training state (seed-S.npz)")
-    p.add_argument("--data", type=Path, required=True, help="the dataset the state was trained on")
-    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
-    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+    vae_branch.add_state_arguments(p)
     return p.parse_args(argv)
 
 
@@ -41,9 +38,10 @@ def report(model, held_out: dict, fit: dict) -> list[str]:
     lines = [f"own R² ball {own['ball']:.2f}, distractor {own['distractor']:.2f}; "
              f"cross R² ball {cross['ball']:.2f}, distractor {cross['distractor']:.2f}; "
              f"separate: {'yes' if content['separate'] else 'no'}"]  # fmt: skip
-    roles = latent_roles(model, held_out["images"], held_out["ball"], held_out["distractor"], min_kl=0.1)
+    active = vae_branch.ACTIVE_KL
+    roles = latent_roles(model, held_out["images"], held_out["ball"], held_out["distractor"], min_kl=active)
     for r in sorted(roles, key=lambda r: -r["kl"]):
-        if r["kl"] >= vae_branch.ACTIVE_KL:
+        if r["kl"] >= active:
             lines.append(f"latent {r['latent']}: KL {r['kl']:.2f}, ball R² {r['ball_r2']:.2f}, "
                          f"distractor R² {r['distractor_r2']:.2f}, follows {r['follows']}")  # fmt: skip
     return lines

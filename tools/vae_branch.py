@@ -37,10 +37,7 @@ ACTIVE_KL = 0.1  # nats: a latent below this on the held-out images carries noth
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--state", type=Path, required=True, help="a kept training state (seed-S.npz)")
-    p.add_argument("--data", type=Path, required=True, help="the dataset the state was trained on")
-    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
-    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+    add_state_arguments(p)
     p.add_argument("--out", type=Path, required=True, help="JSON lines of scores (appended)")
     p.add_argument("--recipe", required=True, help="the name of this branch in the tables")
     p.add_argument("--capacity", nargs=3, type=float, required=True, metavar=("C0", "C1", "STEPS"))
@@ -51,6 +48,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--redraw-beyond", type=int, metavar="K", help="draw afresh the active latents but the K largest")
     p.add_argument("--redraw-dead", action="store_true", help="draw afresh the latents below 0.1 nat")
     return p.parse_args(argv)
+
+
+def add_state_arguments(p: argparse.ArgumentParser) -> None:
+    """--state, the kept training state, and --data with --train and --validation, the images it was trained on."""
+    p.add_argument("--state", type=Path, required=True, help="a kept training state (seed-S.npz)")
+    p.add_argument("--data", type=Path, required=True, help="the dataset the state was trained on")
+    vae_robustness.add_split_arguments(p)
 
 
 def latents_beyond(kl: np.ndarray, keep: int) -> list[int]:
@@ -103,7 +107,7 @@ def load_training(args: argparse.Namespace):
     identity = meta["identity"]
     arrays, data_meta = load_dataset(args.data)
     images = arrays["images"]
-    train, validation = images[: args.train], images[args.train : args.train + args.validation]
+    train, validation = vae_robustness.split_images(images, args)
     training = Training(train, VAEConfig.from_dict(identity["config"]), seed=identity["seed"], validation=validation)
     checkpoints = TrainingCheckpoints(args.state.parent, 1, resume=True)
     if checkpoints.path(training.seed) != args.state:

@@ -47,8 +47,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--score-epochs", type=int, nargs="+", help="epochs at which to verify (default: the last)")
-    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
-    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+    add_split_arguments(p)
     p.add_argument("--jobs", type=int, default=2, help="cores to fill with trainings")
     p.add_argument("--pin", choices=("default", "avx2", "avx512", "none"), help="IMGEP_PIN_NUMERICS for trainings")
     p.add_argument(
@@ -64,6 +63,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--select-epoch", type=int, help="with --selection: the epoch compared (default: the last)")
     p.add_argument("--one", nargs=2, type=int, metavar=("SEED", "THREADS"), help=argparse.SUPPRESS)
     return p.parse_args(argv)
+
+
+def add_split_arguments(p: argparse.ArgumentParser) -> None:
+    """--train and --validation: the dataset's first images train, the ones after them are held out."""
+    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
+    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+
+
+def split_images(images: np.ndarray, args: argparse.Namespace) -> tuple[np.ndarray, np.ndarray]:
+    """(training images, held-out images) of a dataset's ``images`` by --train and --validation."""
+    return images[: args.train], images[args.train : args.train + args.validation]
 
 
 def recipe_config(args: argparse.Namespace):
@@ -136,7 +146,7 @@ def run_one(args: argparse.Namespace, seed: int, threads: int) -> None:
     config = dataclasses.replace(config, threads=threads)
     arrays, meta = load_dataset(args.data)
     images, drawn = arrays["images"], drawn_differently(meta)
-    train, validation = images[: args.train], images[args.train : args.train + args.validation]
+    train, validation = split_images(images, args)
     held_out, fit = verification_sets(drawn)
     epochs = sorted(set(args.score_epochs or [config.epochs]))
     config = dataclasses.replace(config, epochs=max(config.epochs, epochs[-1]))

@@ -12,9 +12,13 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from pathlib import Path
 
 import imgep  # noqa: F401 (first: importing imgep pins torch's kernels, IMGEP_PIN_NUMERICS, before torch loads)
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import vae_robustness  # noqa: E402
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -24,8 +28,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--epochs", type=int, required=True, help="epochs to train (the preset's own count is ignored)")
     p.add_argument("--threads", type=int, default=1)
-    p.add_argument("--train", type=int, default=10_000, help="training images: the dataset's first (default 10000)")
-    p.add_argument("--validation", type=int, default=1000, help="held-out images after them (default 1000)")
+    vae_robustness.add_split_arguments(p)
     p.add_argument("--out", type=Path, required=True, help="folder for the kept state (seed-S.npz)")
     args = p.parse_args(argv)
     if args.epochs < 1 or args.threads < 1:
@@ -43,7 +46,7 @@ def main(argv: list[str] | None = None) -> None:
     if kept.path(args.seed).exists():
         raise SystemExit(f"error: --out {args.out}: a state is kept there already ({kept.path(args.seed).name})")
     images = load_dataset(args.data)[0]["images"]
-    train, validation = images[: args.train], images[args.train : args.train + args.validation]
+    train, validation = vae_robustness.split_images(images, args)
     if len(validation) == 0:
         raise SystemExit(f"error: --data {args.data}: no held-out images after the first {args.train}")
     config = dataclasses.replace(PRESETS[args.preset], threads=args.threads, epochs=args.epochs)
