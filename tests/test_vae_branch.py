@@ -19,6 +19,26 @@ def load_tool(name):
     return module
 
 
+def small_training(epochs: int):
+    """A 4-latent training on 32 random images, one epoch in."""
+    from imgep.vae import Training, VAEConfig
+
+    images = np.random.default_rng(0).integers(0, 256, (32, 64, 64, 3), dtype=np.uint8)
+    training = Training(images, VAEConfig(latents=4, batch_size=16, epochs=epochs, threads=1), seed=0)
+    training.run_epoch()
+    return training
+
+
+def weights(training) -> dict:
+    """A copy of every weight of the training's network, by name."""
+    return {name: p.detach().clone() for name, p in training.net.named_parameters()}
+
+
+def changed_since(before: dict, training) -> set[str]:
+    """The names of the weights that differ from ``before``."""
+    return {name for name, p in training.net.named_parameters() if not (before[name] == p).all()}
+
+
 def test_the_latents_beyond_the_largest_are_the_active_ones_largest_first():
     tool = load_tool("vae_branch")
     kl = np.array([4.69, 0.0, 0.01, 5.16, 5.3, 0.01, 4.72, 0.05, 5.37, 0.2])  # H's at epoch 210, and one
@@ -29,20 +49,13 @@ def test_the_latents_beyond_the_largest_are_the_active_ones_largest_first():
 
 
 def test_redrawing_latents_changes_only_their_weights_and_zeroes_their_adam_moments():
-    from torch import nn
-
-    from imgep.vae import Training, VAEConfig
-
     tool = load_tool("vae_branch")
-    images = np.random.default_rng(0).integers(0, 256, (32, 64, 64, 3), dtype=np.uint8)
-    training = Training(images, VAEConfig(latents=4, batch_size=16, epochs=1, threads=1), seed=0)
-    training.run_epoch()
-    enc = [m for m in training.net.encoder if isinstance(m, nn.Linear)][-1]
-    dec = [m for m in training.net.decoder if isinstance(m, nn.Linear)][0]
-    before = {name: p.detach().clone() for name, p in training.net.named_parameters()}
+    training = small_training(1)
+    enc, dec = tool.vae_robustness.latent_layers(training.net)
+    before = weights(training)
     tool.redraw_latents(training, [2])
     after = dict(training.net.named_parameters())
-    changed = {name for name in before if not (before[name] == after[name]).all()}
+    changed = changed_since(before, training)
     enc_name = next(n for n, p in after.items() if p is enc.weight).rsplit(".", 1)[0]
     dec_name = next(n for n, p in after.items() if p is dec.weight).rsplit(".", 1)[0]
     assert changed == {f"{enc_name}.weight", f"{enc_name}.bias", f"{dec_name}.weight"}
@@ -53,6 +66,55 @@ def test_redrawing_latents_changes_only_their_weights_and_zeroes_their_adam_mome
     state = training.optimiser.state
     assert (state[enc.weight]["exp_avg"][[2, 6]] == 0).all() and (state[enc.weight]["exp_avg"][[0, 1, 3]] != 0).any()
     assert (state[dec.weight]["exp_avg_sq"][:, 2] == 0).all() and (state[dec.weight]["exp_avg_sq"][:, 0] != 0).any()
+
+
+def test_held_latents_keep_their_latent_layer_entries_while_the_rest_trains():
+    tool = load_tool("vae_branch")
+    training = small_training(3)
+    enc, dec = tool.vae_robustness.latent_layers(training.net)
+    before = [p.detach().clone() for p in (enc.weight, enc.bias, dec.weight)]
+    tool.hold_latents(training, [0, 3])
+    training.run_epoch()
+    training.run_epoch()
+    (w0, b0, d0), (w1, b1, d1) = before, (enc.weight, enc.bias, dec.weight)
+    held, free = [0, 3, 4, 7], [1, 2, 5, 6]  # the means and log-variances of latents 0 and 3 (of 4)
+    assert (w1[held] == w0[held]).all() and (b1[held] == b0[held]).all() and (d1[:, [0, 3]] == d0[:, [0, 3]]).all()
+    assert (w1[free] != w0[free]).any(dim=1).all() and (d1[:, [1, 2]] != d0[:, [1, 2]]).any(dim=0).all()
+    assert (b1[free] != b0[free]).all()
+
+
+@pytest.mark.parametrize("parts", [("encoder", "decoder"), ("encoder",)])
+def test_a_held_network_trains_only_the_fresh_latents_entries_of_its_held_parts(parts):
+    tool = load_tool("vae_branch")
+    training = small_training(3)
+    enc, dec = tool.vae_robustness.latent_layers(training.net)
+    before = weights(training)
+    tool.hold_network(training, [1], parts)
+    training.run_epoch()
+    changed = changed_since(before, training)
+    names = {id(p): name for name, p in training.net.named_parameters()}
+    free = {names[id(enc.weight)], names[id(enc.bias)]}
+    if parts == ("encoder",):
+        free |= {name for name in before if name.startswith("decoder.")}
+    else:
+        free.add(names[id(dec.weight)])
+        assert (dec.weight != before[names[id(dec.weight)]]).any(dim=0).nonzero().flatten().tolist() == [1]
+    assert changed == free
+    assert (enc.weight != before[names[id(enc.weight)]]).any(dim=1).nonzero().flatten().tolist() == [1, 5]
+
+
+def test_held_layers_are_named_by_their_prefix():
+    tool = load_tool("vae_branch")
+    training = small_training(3)
+    before = weights(training)
+    tool.hold_network(training, [], ("encoder.0", "encoder.2"))
+    training.run_epoch()
+    assert set(before) - changed_since(before, training) == {
+        "encoder.0.weight",
+        "encoder.0.bias",
+        "encoder.2.weight",
+        "encoder.2.bias",
+    }
 
 
 def test_a_branch_goes_on_from_the_kept_state_with_its_schedule(tmp_path, monkeypatch):
@@ -105,8 +167,10 @@ def test_a_branch_goes_on_from_the_kept_state_with_its_schedule(tmp_path, monkey
                  "2", "--lr", "1e-2", "--out", str(lr_only)])  # fmt: skip
     assert robustness.read_rows(lr_only)[0]["validation"] != same[0]["validation"]
     dead = tmp_path / "dead.jsonl"  # two epochs in, the KL warm-up has every latent shut: all drawn afresh
-    branch.main([*flags, "--redraw-dead", "--out", str(dead)])
+    branch.main([*flags, "--redraw-dead", "--hold-active", "--out", str(dead)])
     (row,) = robustness.read_rows(dead)
     kl = training.snapshot().kl_per_latent(images[64:80])
-    assert row["redrawn"] == branch.dead_latents(kl) == list(range(10))
+    assert row["redrawn"] == branch.dead_latents(kl) == list(range(10)) and row["held"] == []
+    with pytest.raises(SystemExit, match="--hold-network and --hold-encoder train only"):
+        branch.main([*flags, "--hold-network", "--out", str(dead)])
     assert row["validation"] != same[0]["validation"]

@@ -7,14 +7,19 @@ On notebook 02's renders with known positions (``tools/vae_robustness.verificati
 images were, it prints each object's position R² from its own group of latents and from the other's (the
 separate-latents check: ``imgep.diagnostics.goal_space_content``), then one line per latent of at least 0.1 nat:
 its held-out KL, the shares of its variance that each object's position explains, and the object it follows
-(``imgep.diagnostics.latent_roles``). The positions verify a model; nothing here chooses one.
+(``imgep.diagnostics.latent_roles``). ``--features`` adds each object's position R² read linearly (ridge) from the
+encoder's hidden layer, the features its latent layer reads: whether an object the code has dropped is still seen
+by the network. The positions verify a model; nothing here chooses one.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 import imgep  # noqa: F401 (first: importing imgep pins torch's kernels, IMGEP_PIN_NUMERICS, before torch loads)
 
@@ -26,7 +31,33 @@ import vae_robustness  # noqa: E402
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     vae_branch.add_state_arguments(p)
+    p.add_argument("--features", action="store_true", help="also read the positions from the encoder's hidden layer")
     return p.parse_args(argv)
+
+
+def encoder_features(net) -> Callable[[np.ndarray], np.ndarray]:
+    """images (N, 64, 64, 3) uint8 -> (N, H): the encoder's output before its latent layer (its last Linear)."""
+    import torch
+
+    from imgep.vae import _to_input
+
+    body = net.encoder[:-1]
+
+    def features(images: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            chunks = (torch.from_numpy(np.ascontiguousarray(images[i : i + 500])) for i in range(0, len(images), 500))
+            return torch.cat([body(_to_input(chunk)) for chunk in chunks]).numpy()
+
+    return features
+
+
+def feature_r2(features: Callable[[np.ndarray], np.ndarray], held_out: dict, fit: dict) -> dict[str, float]:
+    """Each object's position R² on ``held_out`` from a ridge read-out of ``features`` fitted on ``fit``."""
+    from sklearn.linear_model import RidgeCV
+
+    train, test = features(fit["images"]), features(held_out["images"])
+    return {obj: float(RidgeCV(alphas=np.logspace(-3, 3, 7)).fit(train, fit[obj]).score(test, held_out[obj]))
+            for obj in ("ball", "distractor")}  # fmt: skip
 
 
 def report(model, held_out: dict, fit: dict) -> list[str]:
@@ -53,6 +84,9 @@ def main(argv: list[str] | None = None) -> None:
     held_out, fit = vae_robustness.verification_sets(drawn)
     print(f"{args.state}: epoch {training.epoch}, step {training.step}")
     print("\n".join(report(training.snapshot(), held_out, fit)))
+    if args.features:
+        r2 = feature_r2(encoder_features(training.net.eval()), held_out, fit)
+        print(f"encoder's hidden layer: ball R² {r2['ball']:.2f}, distractor R² {r2['distractor']:.2f}")
 
 
 if __name__ == "__main__":
