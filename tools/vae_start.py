@@ -5,7 +5,7 @@
 trains ``--preset`` (default ``vae``, the VAE recipe) on the dataset's first ``--train`` images, one line per
 epoch with the held-out loss of the ``--validation`` images after them, and keeps the state in
 ``<out>/seed-S.npz`` (as ``tools/vae_robustness.py`` keeps its own, which it drops when a training completes).
-The README's E40, Y, Y9 and Y10 on seed 0 start here. Torch's kernels follow ``IMGEP_PIN_NUMERICS``.
+The README's E40, Y, Y9, Y10 and R40 chains start here. Torch's kernels follow ``IMGEP_PIN_NUMERICS``.
 """
 
 from __future__ import annotations
